@@ -1,0 +1,12 @@
+"""Registries of the evolution side; other packages add entries through these entry-point groups."""
+from taichi_softbot.registry import Registry
+
+OPTIMIZERS = Registry("algorithm", "evolution.optimizers",
+                      builtin_modules=["evolution.neat.optimizer", "evolution.sga",
+                                       "evolution.hyperneat"])
+DECODERS = Registry("decoder", "evolution.decoders", builtin_modules=["evolution.decoders"])
+ACTIVATIONS = Registry("activation function", "evolution.activations",
+                       builtin_modules=["evolution.activations"])
+DICTIONARIES = Registry("activation dictionary", "evolution.dictionaries",
+                        builtin_modules=["evolution.activations"])
+EXECUTORS = Registry("executor", "evolution.executors", builtin_modules=["evolution.executors"])

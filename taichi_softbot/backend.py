@@ -1,0 +1,45 @@
+"""The Taichi runtime: one per process, chosen by arch (cpu, cuda, vulkan, metal) and precision."""
+from __future__ import annotations
+
+import os
+
+from .errors import SimulationError
+
+ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
+
+_state: dict = {"key": None, "generation": 0}
+
+
+def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) -> int:
+    """Start (or restart, if the settings changed) Taichi; returns a generation number that
+    changes on every restart, so that engines know their fields were freed."""
+    import taichi as ti
+
+    if arch not in ARCHS:
+        raise SimulationError(f"unknown arch '{arch}'; known: {', '.join(ARCHS)}")
+    if precision not in ("f32", "f64"):
+        raise SimulationError(f"unknown precision '{precision}'; known: f32, f64")
+    threads = threads or int(os.environ.get("TAICHI_SOFTBOT_THREADS", "0")) or None
+    key = (arch, precision, threads)
+    if _state["key"] == key:
+        return _state["generation"]
+    kwargs = dict(arch=getattr(ti, arch), default_fp=getattr(ti, precision),
+                  default_ip=ti.i32, offline_cache=True, log_level=ti.WARN)
+    if threads and arch == "cpu":
+        kwargs["cpu_max_num_threads"] = threads
+    if _state["key"] is not None:
+        ti.reset()
+    ti.init(**kwargs)
+    if arch != "cpu" and ti.lang.impl.current_cfg().arch == ti.cpu:
+        raise SimulationError(f"arch '{arch}' is not available on this machine")
+    _state["key"] = key
+    _state["generation"] += 1
+    return _state["generation"]
+
+
+def current() -> tuple | None:
+    return _state["key"]
+
+
+def generation() -> int:
+    return _state["generation"]

@@ -1,0 +1,84 @@
+"""The contract every engine implements: a batch of (morphology, phases) pairs in, traces out.
+
+An engine instance owns Taichi fields sized for one (batch size, canvas shape) and is reused
+across calls with that shape; the Simulator keeps a cache of them. It knows nothing of genomes.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..preset import Preset
+
+# Status codes of a pair
+OK, NONFINITE, RUNAWAY = 0, 1, 2
+STATUS_NAMES = {OK: "ok", NONFINITE: "failed", RUNAWAY: "failed"}
+REASONS = {NONFINITE: "state became NaN/inf", RUNAWAY: "displacement exceeded runaway_limit"}
+
+
+@dataclass
+class BatchInput:
+    """Arrays of a batch, all [B, nx, ny, nz] and indexed [b, x, y, z]."""
+    materials: np.ndarray      # uint8 material ids (0 empty)
+    fixed: np.ndarray          # bool, clamped voxels (all 6 DOF)
+    phases: np.ndarray         # float64, phase offset in cycles (used on actuated voxels only)
+    free_end: np.ndarray       # float64 weights; the trace is the weighted mean voxel centre
+
+    @property
+    def batch_size(self) -> int:
+        return self.materials.shape[0]
+
+    @property
+    def canvas(self) -> tuple[int, int, int]:
+        return tuple(self.materials.shape[1:])  # type: ignore[return-value]
+
+
+@dataclass
+class RawResult:
+    trace: np.ndarray          # float64 [B, S, 4]: (t, x, y, z) of the free end, m and s
+    status: np.ndarray         # int [B]: OK, NONFINITE or RUNAWAY
+    fail_time: np.ndarray      # float64 [B]: simulated time of failure (nan if ok)
+    dt: float
+    steps: int
+
+
+class Engine(ABC):
+    """Simulates batches of one canvas shape and batch size under one preset."""
+
+    name = "engine"
+
+    def __init__(self, preset: Preset, batch_size: int, canvas: tuple[int, int, int]):
+        self.preset = preset
+        self.batch_size = batch_size
+        self.canvas = canvas
+
+    @abstractmethod
+    def time_step(self, batch: BatchInput) -> float:
+        """The step the preset asks for (preset.dt, or the stability rule of this engine)."""
+
+    @abstractmethod
+    def run(self, batch: BatchInput) -> RawResult:
+        """Simulate the whole batch from rest for preset.total_time; never raises on a pair
+        that blows up (that pair's status says so, the others are unaffected)."""
+
+
+def sample_times(dt: float, total_time: float, interval: float, start: float = 0.0):
+    """Step count and the steps after which a trace sample is taken (Voxelyze's rule).
+
+    Steps run while t <= total_time; a sample is taken after the first step at or past
+    `start` and then whenever t - t_last >= interval (t after the step's increment).
+    Returns (steps, list of step indices n, 1-based, after which to sample).
+    """
+    steps, t, last, out = 0, 0.0, None, []
+    eps = 1e-12 * max(1.0, total_time)
+    while t <= total_time + eps:  # Voxelyze stops once t > total_time
+        t += dt
+        steps += 1
+        if t + eps >= start and (last is None or t - last + eps >= interval):
+            out.append(steps)
+            last = t
+        if t > total_time + eps:
+            break
+    return steps, out

@@ -1,0 +1,54 @@
+"""The authors' layer JSON: ``{label: [nz strings]}``, one string per z layer, index x + nx*y."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import MorphologyError
+from ..morphology import DEFAULT_SHAPE, Morphology
+
+
+def read(path, shape=DEFAULT_SHAPE) -> Morphology:
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MorphologyError(f"{path}: cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise MorphologyError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict) or len(data) != 1:
+        raise MorphologyError(f"{path}: expected one {{label: [layers]}} object")
+    (label, layers), = data.items()
+    return from_layers(layers, shape=shape, name=str(label), source=str(path))
+
+
+def from_layers(layers, shape=DEFAULT_SHAPE, name: str = "", source: str = "",
+                validate: bool = True) -> Morphology:
+    nx, ny, nz = shape
+    where = source or name or "layers"
+    if not isinstance(layers, list) or not all(isinstance(s, str) for s in layers):
+        raise MorphologyError(f"{where}: layers must be a list of strings")
+    if len(layers) != nz:
+        raise MorphologyError(f"{where}: expected {nz} z layers, got {len(layers)}")
+    for z, s in enumerate(layers):
+        if len(s) != nx * ny:
+            raise MorphologyError(f"{where}: layer z={z} has {len(s)} characters, "
+                                  f"expected {nx * ny} ({nx} x {ny})")
+        if not s.isdigit():
+            bad = next(c for c in s if not c.isdigit())
+            raise MorphologyError(f"{where}: layer z={z} has a non-digit material {bad!r}")
+    # layer z, char index x + nx*y  ->  [y, x] per layer  ->  [x, y, z]
+    arr = np.array([[int(c) for c in s] for s in layers], dtype=np.uint8).reshape(nz, ny, nx)
+    m = Morphology(arr.transpose(2, 1, 0), name=name, source=source)
+    return m.validate() if validate else m
+
+
+def to_layers(m: Morphology) -> list[str]:
+    nx, ny, nz = m.shape
+    return ["".join(str(int(v)) for v in m.materials[:, :, z].T.reshape(-1)) for z in range(nz)]
+
+
+def write(m: Morphology, path) -> None:
+    Path(path).write_text(json.dumps({m.name or Path(path).stem: to_layers(m)}, indent=1) + "\n")

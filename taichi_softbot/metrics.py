@@ -1,0 +1,55 @@
+"""Fitness metrics of free-end traces, by name. A metric maps traces [B, S, 4] to fitness [B].
+
+Failed pairs always get NaN. Metrics are in metres; `aggregate` averages a controller's fitness
+over a set of morphologies (the paper's fitness: mean dz over the SAMs).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .registry import Registry
+
+METRICS = Registry("fitness metric", "taichi_softbot.metrics")
+
+
+@METRICS.register("dz")
+def dz(trace: np.ndarray) -> np.ndarray:
+    """The paper's fitness: z at the last trace sample minus z at the first (signed, m)."""
+    return trace[:, -1, 3] - trace[:, 0, 3]
+
+
+@METRICS.register("yz_distance")
+def yz_distance(trace: np.ndarray) -> np.ndarray:
+    """The earlier morphology study: distance in the yz plane between first and last samples."""
+    d = trace[:, -1, 2:4] - trace[:, 0, 2:4]
+    return np.sqrt((d ** 2).sum(axis=-1))
+
+
+@METRICS.register("max_dz")
+def max_dz(trace: np.ndarray) -> np.ndarray:
+    """Largest rise of z above its first sample over the whole trace (m)."""
+    return (trace[:, :, 3] - trace[:, :1, 3]).max(axis=1)
+
+
+def evaluate_metric(name: str, result) -> np.ndarray:
+    """Fitness of each pair of a BatchResult (or a raw trace array); NaN where a pair failed."""
+    fn = METRICS.get(name)
+    trace = getattr(result, "trace", result)
+    fit = np.asarray(fn(np.asarray(trace)), dtype=np.float64)
+    ok = getattr(result, "ok", None)
+    if ok is not None:
+        fit = np.where(ok, fit, np.nan)
+    return fit
+
+
+def aggregate(fitness: np.ndarray, n_morphologies: int, how: str = "mean") -> np.ndarray:
+    """[C * M] pair fitness (controller-major) -> [C] fitness over the M morphologies.
+    A controller with any failed pair gets NaN."""
+    f = np.asarray(fitness, dtype=np.float64).reshape(-1, n_morphologies)
+    if how == "mean":
+        return f.mean(axis=1)
+    if how == "min":
+        return f.min(axis=1)
+    if how == "median":
+        return np.median(f, axis=1)
+    raise ValueError(f"unknown aggregation '{how}'; known: mean, min, median")

@@ -1,0 +1,165 @@
+"""Presets: the physical setup of a simulation (engine, material, drive, damping, environment).
+
+A preset is a plain dataclass loaded from YAML (``configs/presets/NAME.yaml``). Units are SI;
+phase offsets are in cycles. `load_preset("paper")` is the default everywhere.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Literal
+
+from .dataconf import apply_overrides, from_dict, load_yaml, to_dict
+from .errors import PresetError
+
+DEFAULT_PRESET = "paper"
+
+
+@dataclass
+class Preset:
+    name: str = "custom"
+    description: str = ""
+    # Engine: "voxel_body" (Voxelyze-style 6-DOF voxels joined by beams) or "mass_spring"
+    # (corner-node spring lattice); more engines register under taichi_softbot.engines.
+    engine: str = "voxel_body"
+    precision: Literal["f32", "f64"] = "f64"
+    # Material (defaults of every material; see materials.py for per-material overrides)
+    voxel_size: float = 0.05            # m, edge L of a voxel
+    density: float = 1.0e6              # kg/m^3
+    youngs_modulus: float = 5.0e6       # Pa
+    poisson_ratio: float = 0.35
+    static_friction: float = 1.0        # floor contact
+    dynamic_friction: float = 0.5
+    # Drive: active voxel edge L * (1 + amplitude * sin(2 pi (t / period + phi))), t from the
+    # end of the settle phase, phi per voxel in cycles.
+    actuation_amplitude: float = 0.144714   # linear strain (CTE 0.01 * temp amplitude 14.4714)
+    actuation_period: float = 0.25          # s (4 Hz)
+    # Time
+    settle_time: float = 0.0            # s of drive-off settling (under gravity) before t = 0
+    duration: float = 0.07              # s simulated after the settle phase
+    sample_interval: float = 0.01       # s between free-end trace samples
+    dt: float | None = None             # s; None: dt_fraction / (2 pi sqrt(k_max / m_min))
+    dt_fraction: float = 0.9
+    # Damping, as ratios of critical damping
+    bond_damping: float = 1.0           # dashpot in every bond / spring
+    global_damping: float = 0.01        # drag to ground on every voxel
+    collision_damping: float = 0.8      # floor and physical contact
+    # Environment
+    gravity: float = 0.0                # m/s^2 along -z (9.81 to switch on)
+    viscosity: float = 0.0              # Pa s of the surrounding fluid (0: none)
+    fluid_density: float = 0.0          # kg/m^3 of the fluid (quadratic drag; 0: none)
+    drag_coefficient: float = 1.0       # quadratic drag coefficient of an exposed face
+    floor: bool = False
+    floor_height: float = 0.0           # m, z of the floor plane when floor is on
+    # Self-collision: "off", "envelope" (Voxelyze's 1.5 L spheres, what the paper ran) or
+    # "contact" (only voxels that really touch).
+    self_collision: Literal["off", "envelope", "contact"] = "off"
+    # Free end: "corner" (the highest-index voxel, (nx-1, ny-1, nz-1) as the authors),
+    # "x_face" (centroid of the x = nx-1 face), or an explicit [x, y, z] voxel.
+    free_end: str | list[int] = "corner"
+    # A pair whose displacement exceeds this many voxel edges is stopped and reported as failed
+    runaway_limit: float = 50.0
+    metric: str = "dz"                  # default fitness metric (see metrics.py)
+
+    def check(self) -> None:
+        positive = ["voxel_size", "density", "youngs_modulus", "actuation_period",
+                    "duration", "sample_interval", "dt_fraction", "runaway_limit"]
+        for k in positive:
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+                raise PresetError(f"preset '{self.name}': {k} must be a positive number, got {v!r}")
+        nonneg = ["settle_time", "bond_damping", "global_damping", "collision_damping", "gravity",
+                  "viscosity", "fluid_density", "drag_coefficient", "static_friction",
+                  "dynamic_friction", "actuation_amplitude"]
+        for k in nonneg:
+            v = getattr(self, k)
+            if not (v >= 0 and math.isfinite(v)):
+                raise PresetError(f"preset '{self.name}': {k} must be >= 0, got {v!r}")
+        if not -1.0 < self.poisson_ratio < 0.5:
+            raise PresetError(f"preset '{self.name}': poisson_ratio must be in (-1, 0.5), "
+                              f"got {self.poisson_ratio}")
+        if self.dt is not None and not self.dt > 0:
+            raise PresetError(f"preset '{self.name}': dt must be positive or null, got {self.dt}")
+        if self.actuation_amplitude >= 1:
+            raise PresetError(f"preset '{self.name}': actuation_amplitude must be < 1 "
+                              f"(a linear strain), got {self.actuation_amplitude}")
+        if isinstance(self.free_end, str):
+            if self.free_end not in ("corner", "x_face"):
+                raise PresetError(f"preset '{self.name}': free_end {self.free_end!r} is not "
+                                  f"allowed; allowed: 'corner', 'x_face', [x, y, z]")
+        elif len(self.free_end) != 3:
+            raise PresetError(f"preset '{self.name}': free_end must be [x, y, z]")
+
+    def replace(self, **changes) -> "Preset":
+        out = dataclasses.replace(self, **changes)
+        out.check()
+        return out
+
+    def to_dict(self) -> dict:
+        return to_dict(self)
+
+    @property
+    def voxel_mass(self) -> float:
+        return self.density * self.voxel_size ** 3
+
+    @property
+    def total_time(self) -> float:
+        return self.settle_time + self.duration
+
+
+def preset_dirs() -> list[Path]:
+    dirs = []
+    try:
+        import taichi_softbot_configs
+        dirs.append(Path(taichi_softbot_configs.__path__[0]) / "presets")
+    except ImportError:
+        pass
+    return dirs
+
+
+def preset_names() -> list[str]:
+    names = {p.stem for d in preset_dirs() if d.is_dir() for p in d.glob("*.yaml")}
+    names |= {ep.name for ep in entry_points(group="taichi_softbot.presets")}
+    return sorted(names)
+
+
+def preset_from_dict(data: dict, name: str = "custom") -> Preset:
+    data = dict(data)
+    base = data.pop("base", None)
+    if base is not None:
+        merged = load_preset(base).to_dict()
+        merged.update(data)
+        data = merged
+    data.setdefault("name", name)
+    return from_dict(Preset, data, err=PresetError)
+
+
+def load_preset(name_or_path: "str | Path | Preset" = DEFAULT_PRESET, overrides=None) -> Preset:
+    """A preset by name (configs/presets, entry points) or YAML path, with 'key=value' overrides.
+
+    A YAML file may start from another preset with ``base: NAME`` and change a few keys.
+    """
+    if isinstance(name_or_path, Preset):
+        data = name_or_path.to_dict()
+    else:
+        key = str(name_or_path)
+        path = Path(key)
+        if not (path.suffix in (".yaml", ".yml") and path.is_file()):
+            path = next((d / f"{key}.yaml" for d in preset_dirs() if (d / f"{key}.yaml").is_file()),
+                        None)
+        if path is not None:
+            data = load_yaml(path, err=PresetError)
+            data.setdefault("name", path.stem)
+        else:
+            eps = [ep for ep in entry_points(group="taichi_softbot.presets") if ep.name == key]
+            if not eps:
+                raise PresetError(f"unknown preset '{key}'; known: {', '.join(preset_names())}")
+            obj = eps[0].load()
+            data = obj.to_dict() if isinstance(obj, Preset) else dict(obj)
+            data.setdefault("name", key)
+    if overrides:
+        data = apply_overrides(data, overrides, err=PresetError)
+    return preset_from_dict(data, name=str(data.get("name", "custom")))

@@ -1,0 +1,157 @@
+"""The simulator facade: morphologies and phase arrays in, per-pair traces and status out.
+
+    sim = Simulator("paper")                      # CPU, float64
+    res = sim.run([m1, m2], phases)               # phases: [B, nx, ny, nz] in cycles
+    res.fitness("dz")                             # [B], NaN for failed pairs
+
+One call simulates the whole batch in the same Taichi fields; engines are cached per
+(batch size, canvas) so repeated calls with the same shape reuse fields and compiled kernels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from . import backend
+from .engines import ENGINES
+from .engines.base import OK, REASONS, STATUS_NAMES, BatchInput, RawResult
+from .errors import SimulationError
+from .morphology import Morphology
+from .preset import Preset, load_preset
+
+
+@dataclass
+class PairResult:
+    trace: np.ndarray   # [S, 4]: t, x, y, z
+    dt: float
+    steps: int
+    status: str         # "ok" or "failed"
+    reason: str | None
+
+
+@dataclass
+class BatchResult:
+    trace: np.ndarray        # [B, S, 4]
+    status_code: np.ndarray  # [B]
+    fail_time: np.ndarray    # [B]
+    dt: float
+    steps: int
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.status_code == OK
+
+    @property
+    def status(self) -> list[str]:
+        return [STATUS_NAMES[int(c)] for c in self.status_code]
+
+    @property
+    def reasons(self) -> list[str | None]:
+        return [None if c == OK else f"{REASONS[int(c)]} at t={t:.4g} s"
+                for c, t in zip(self.status_code, self.fail_time)]
+
+    def __len__(self) -> int:
+        return len(self.status_code)
+
+    def __getitem__(self, i: int) -> PairResult:
+        return PairResult(self.trace[i], self.dt, self.steps, self.status[i], self.reasons[i])
+
+    def fitness(self, metric: str = "dz") -> np.ndarray:
+        from .metrics import evaluate_metric
+        return evaluate_metric(metric, self)
+
+
+def free_end_weights(m: Morphology, spec) -> np.ndarray:
+    """Weights over voxels whose weighted mean centre is the traced free end."""
+    w = np.zeros(m.shape)
+    nx, ny, nz = m.shape
+    if isinstance(spec, str) and spec == "corner":
+        # the authors' "voxel with the highest index" (x + nx*y + nx*ny*z), filled voxels only
+        flat = m.filled.transpose(2, 1, 0).reshape(-1)
+        k = int(np.flatnonzero(flat)[-1])
+        z, rem = divmod(k, nx * ny)
+        y, x = divmod(rem, nx)
+        w[x, y, z] = 1.0
+    elif isinstance(spec, str) and spec == "x_face":
+        face = m.filled[nx - 1]
+        if not face.any():
+            raise SimulationError(f"{m.name}: free_end 'x_face' but the x={nx - 1} face is empty")
+        w[nx - 1][face] = 1.0 / face.sum()
+    else:
+        x, y, z = (int(v) for v in spec)
+        if not (0 <= x < nx and 0 <= y < ny and 0 <= z < nz) or not m.filled[x, y, z]:
+            raise SimulationError(f"{m.name}: free_end voxel {spec} is outside or empty")
+        w[x, y, z] = 1.0
+    return w
+
+
+class Simulator:
+    """Runs batches of (morphology, phases) pairs under one preset on one Taichi backend."""
+
+    def __init__(self, preset: "str | Preset" = "paper", arch: str = "cpu",
+                 engine: str | None = None, threads: int | None = None):
+        self.preset = preset if isinstance(preset, Preset) else load_preset(preset)
+        self.engine_name = engine or self.preset.engine
+        self.engine_cls = ENGINES.get(self.engine_name)
+        self.arch = arch
+        self.threads = threads
+        self._engines: dict = {}
+        self._generation = None
+
+    def _engine(self, batch_size: int, canvas):
+        gen = backend.init(self.arch, self.preset.precision, self.threads)
+        if gen != self._generation:
+            self._engines.clear()
+            self._generation = gen
+        key = (batch_size, tuple(canvas))
+        if key not in self._engines:
+            self._engines[key] = self.engine_cls(self.preset, batch_size, tuple(canvas))
+        return self._engines[key]
+
+    def prepare(self, morphologies: "Morphology | Sequence[Morphology]",
+                phases: np.ndarray) -> BatchInput:
+        """Stack and check a batch. One morphology is broadcast over all phase arrays; a
+        single [nx, ny, nz] phase array over all morphologies."""
+        morphs = [morphologies] if isinstance(morphologies, Morphology) else list(morphologies)
+        if not morphs:
+            raise SimulationError("empty batch: no morphology given")
+        phases = np.asarray(phases, dtype=np.float64)
+        canvas = morphs[0].shape
+        if any(m.shape != canvas for m in morphs):
+            raise SimulationError("all morphologies of a batch must share one canvas shape; got "
+                                  + ", ".join(sorted({str(m.shape) for m in morphs})))
+        if phases.ndim == 3:
+            phases = phases[None]
+        if phases.ndim != 4 or phases.shape[1:] != canvas:
+            raise SimulationError(f"phases must have shape [B, {canvas[0]}, {canvas[1]}, "
+                                  f"{canvas[2]}] (indexed [b, x, y, z]); got {phases.shape}")
+        if len(morphs) == 1 and phases.shape[0] > 1:
+            morphs = morphs * phases.shape[0]
+        if phases.shape[0] == 1 and len(morphs) > 1:
+            phases = np.repeat(phases, len(morphs), axis=0)
+        if phases.shape[0] != len(morphs):
+            raise SimulationError(f"{len(morphs)} morphologies but {phases.shape[0]} phase arrays")
+        if not np.all(np.isfinite(phases)):
+            raise SimulationError("phases contain NaN or inf")
+        for m in morphs:
+            m.validate()
+        return BatchInput(
+            materials=np.stack([m.materials for m in morphs]),
+            fixed=np.stack([m.fixed for m in morphs]),
+            phases=np.ascontiguousarray(phases),
+            free_end=np.stack([free_end_weights(m, self.preset.free_end) for m in morphs]),
+        )
+
+    def run(self, morphologies, phases) -> BatchResult:
+        batch = self.prepare(morphologies, phases)
+        raw: RawResult = self._engine(batch.batch_size, batch.canvas).run(batch)
+        return BatchResult(raw.trace, raw.status, raw.fail_time, raw.dt, raw.steps)
+
+    def time_step(self, morphologies, phases=None) -> float:
+        morphs = [morphologies] if isinstance(morphologies, Morphology) else list(morphologies)
+        if phases is None:
+            phases = np.zeros((len(morphs),) + morphs[0].shape)
+        batch = self.prepare(morphs, phases)
+        return self._engine(batch.batch_size, batch.canvas).time_step(batch)
