@@ -4,7 +4,8 @@ from taichi_softbot.registry import Registry
 OPTIMIZERS = Registry("algorithm", "evolution.optimizers",
                       builtin_modules=["evolution.neat.optimizer", "evolution.sga",
                                        "evolution.hyperneat"])
-DECODERS = Registry("decoder", "evolution.decoders", builtin_modules=["evolution.decoders"])
+DECODERS = Registry("decoder", "evolution.decoders",
+                    builtin_modules=["evolution.decoders", "evolution.hyperneat"])
 ACTIVATIONS = Registry("activation function", "evolution.activations",
                        builtin_modules=["evolution.activations"])
 DICTIONARIES = Registry("activation dictionary", "evolution.dictionaries",

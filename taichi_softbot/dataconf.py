@@ -58,6 +58,10 @@ def _coerce(value: Any, tp, key: str, err):
         raise last or err(f"{key}: bad value {value!r}")
     if origin is Literal:
         allowed = get_args(tp)
+        if isinstance(value, bool):  # YAML 1.1 reads off/on/no/yes as booleans
+            spelled = [w for w in (("off", "no", "false") if not value else ("on", "yes", "true"))
+                       if w in allowed]
+            value = spelled[0] if spelled else value
         if value not in allowed:
             raise err(f"{key}: {value!r} is not allowed; allowed: "
                       f"{', '.join(repr(a) for a in allowed)}")

@@ -34,9 +34,11 @@ def max_dz(trace: np.ndarray) -> np.ndarray:
 def evaluate_metric(name: str, result) -> np.ndarray:
     """Fitness of each pair of a BatchResult (or a raw trace array); NaN where a pair failed."""
     fn = METRICS.get(name)
-    trace = getattr(result, "trace", result)
+    if isinstance(result, np.ndarray):
+        trace, ok = result, None
+    else:
+        trace, ok = result.trace, getattr(result, "ok", None)
     fit = np.asarray(fn(np.asarray(trace)), dtype=np.float64)
-    ok = getattr(result, "ok", None)
     if ok is not None:
         fit = np.where(ok, fit, np.nan)
     return fit

@@ -47,7 +47,11 @@ class Registry:
             return
         self._loaded = True
         for mod in self._builtin_modules:
-            importlib.import_module(mod)
+            try:
+                importlib.import_module(mod)
+            except ModuleNotFoundError as exc:
+                if exc.name != mod:  # a real import error inside the module: surface it
+                    raise
         for ep in entry_points(group=self.group):
             if ep.name in self._items:
                 continue

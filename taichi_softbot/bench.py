@@ -1,0 +1,82 @@
+"""Simulator throughput: voxel-steps per second and the paper's per-generation batch time.
+
+Voxel-steps = filled voxels of every pair x steps, per second of wall time, measured after a
+warm-up run (compilation excluded); medians of `repeats` runs. The machine's load average is
+reported with the figures since timings on shared machines are noisy.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def _timed(sim, morphs, phases, repeats):
+    sim.run(morphs, phases)  # warm-up: compile and allocate
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = sim.run(morphs, phases)
+        walls.append(time.perf_counter() - t0)
+    return float(np.median(walls)), res
+
+
+def run_bench(arch: str = "cpu", quick: bool = False, repeats: int = 3,
+              batch_sizes=(1, 50, 450), seed: int = 0) -> dict:
+    from .library import load_set
+    from .preset import load_preset
+    from .simulator import Simulator
+
+    rng = np.random.default_rng(seed)
+    authors = load_set("authors")
+    out: dict = {"arch": arch, "quick": quick, "repeats": repeats,
+                 "machine": {"cpus": os.cpu_count(), "processor": platform.processor(),
+                             "load_before": list(os.getloadavg())}}
+
+    physical = load_preset("physical")
+    steps_wanted = 200 if quick else 1000
+    sim = Simulator(physical, arch=arch)
+    dt = sim.time_step(authors[:1])
+    # the settle phase is dropped: the measured steps all run with the drive on
+    phys = physical.replace(settle_time=0.0, duration=dt * (steps_wanted - 1))
+    sim = Simulator(phys, arch=arch)
+    vps, walls = {}, {}
+    for b in batch_sizes:
+        morphs = [authors[i % len(authors)] for i in range(b)]
+        phases = rng.uniform(0, 1, (b,) + authors[0].shape)
+        wall, res = _timed(sim, morphs, phases, repeats)
+        voxel_steps = sum(m.n_voxels for m in morphs) * res.steps
+        vps[str(b)] = voxel_steps / wall
+        walls[str(b)] = wall
+    out["physical"] = {"dt": dt, "steps": res.steps, "engine": phys.engine,
+                       "precision": phys.precision}
+    out["voxel_steps_per_s"] = vps
+    out["physical_wall_s"] = walls
+
+    paper = load_preset("paper")
+    sim = Simulator(paper, arch=arch)
+    morphs = [authors[i % len(authors)] for i in range(9)] * 50   # 50 controllers x 9 SAMs
+    phases = rng.uniform(-2 * np.pi, 2 * np.pi, (450,) + authors[0].shape)
+    wall, res = _timed(sim, morphs, phases, repeats)
+    out["paper_batch_450_s"] = wall
+    out["paper"] = {"steps": res.steps, "dt": res.dt, "engine": paper.engine,
+                    "voxel_steps_per_s": sum(m.n_voxels for m in morphs) * res.steps / wall,
+                    "failed": int((~res.ok).sum())}
+    out["machine"]["load_after"] = list(os.getloadavg())
+    return out
+
+
+def format_bench(res: dict) -> str:
+    lines = [f"arch {res['arch']}, {res['machine']['cpus']} CPUs, load average before "
+             f"{res['machine']['load_before'][0]:.2f}, after {res['machine']['load_after'][0]:.2f}"]
+    ph = res["physical"]
+    lines.append(f"physical preset ({ph['engine']}, {ph['precision']}, dt {ph['dt']:.3g} s, "
+                 f"{ph['steps']} steps):")
+    for b, v in res["voxel_steps_per_s"].items():
+        lines.append(f"  batch {b:>4}: {v:.3g} voxel-steps/s ({res['physical_wall_s'][b]:.3f} s)")
+    pp = res["paper"]
+    lines.append(f"paper preset ({pp['engine']}, {pp['steps']} steps): 450 pairs in "
+                 f"{res['paper_batch_450_s']:.3f} s ({pp['voxel_steps_per_s']:.3g} voxel-steps/s)")
+    return "\n".join(lines)

@@ -1,0 +1,108 @@
+"""Command line: ``python -m taichi_softbot {simulate,bench} ...``.
+
+Every user-input problem ends as one line on stderr and exit code 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from .errors import SoftbotError
+
+
+def _phases_for(args, morph) -> np.ndarray:
+    if args.phases is not None:
+        try:
+            arr = np.load(args.phases, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise SoftbotError(f"{args.phases}: cannot read a .npy phase array: {exc}") from None
+        if arr.shape != morph.shape:
+            raise SoftbotError(f"{args.phases}: phase array has shape {arr.shape}, expected "
+                               f"{morph.shape} (indexed [x, y, z], in cycles)")
+        return arr.astype(np.float64)
+    return np.full(morph.shape, float(args.phase))
+
+
+def cmd_simulate(args) -> int:
+    from .library import load_morphology
+    from .preset import load_preset
+    from .simulator import Simulator
+
+    preset = load_preset(args.preset, overrides=args.set)
+    morph = load_morphology(args.morphology)
+    phases = _phases_for(args, morph)
+    sim = Simulator(preset, arch=args.arch, engine=args.engine)
+    res = sim.run([morph], phases[None])
+    metric = args.metric or preset.metric
+    fit = float(res.fitness(metric)[0])
+    pair = res[0]
+    out = {"morphology": morph.name, "preset": preset.name, "engine": sim.engine_name,
+           "metric": metric, "fitness": None if np.isnan(fit) else fit, "dt": pair.dt,
+           "steps": pair.steps, "status": pair.status, "reason": pair.reason,
+           "trace": pair.trace.tolist()}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"morphology {morph.name} ({morph.n_voxels} voxels, {morph.n_active} active), "
+              f"preset {preset.name}, engine {sim.engine_name}")
+        print(f"status {pair.status}" + (f" ({pair.reason})" if pair.reason else ""))
+        print(f"fitness ({metric}) {fit:.6g} m = {fit * 1e3:.4f} mm")
+        print(f"dt {pair.dt:.6g} s, steps {pair.steps}")
+        print("trace: t [s], x, y, z [m]")
+        for t, x, y, z in pair.trace:
+            print(f"  {t:.5f}  {x:.7f}  {y:.7f}  {z:.7f}")
+    return 0 if pair.status == "ok" else 1
+
+
+def cmd_bench(args) -> int:
+    from .bench import run_bench, format_bench
+    res = run_bench(arch=args.arch, quick=args.quick, repeats=args.repeats)
+    print(json.dumps(res) if args.json else format_bench(res))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m taichi_softbot",
+                                description="Voxel soft actuator simulator (Taichi).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="simulate one morphology with one phase field")
+    s.add_argument("--morphology", required=True, help="set member name (catheter_2) or file")
+    s.add_argument("--preset", default="paper", help="preset name or YAML file (default: paper)")
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--phase", type=float, help="one phase offset (cycles) for every voxel")
+    g.add_argument("--phases", help=".npy array [nx, ny, nz] of phase offsets in cycles")
+    s.add_argument("--metric", default=None, help="fitness metric (default: the preset's)")
+    s.add_argument("--engine", default=None, help="engine (default: the preset's)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a preset value, e.g. --set self_collision=off")
+    s.add_argument("--arch", default="cpu", help="cpu (default), cuda, vulkan, metal")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=cmd_simulate)
+
+    b = sub.add_parser("bench", help="simulator throughput figures")
+    b.add_argument("--arch", default="cpu")
+    b.add_argument("--quick", action="store_true", help="fewer steps (a smoke test)")
+    b.add_argument("--repeats", type=int, default=3)
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except SoftbotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
