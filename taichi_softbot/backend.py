@@ -1,7 +1,9 @@
 """The Taichi runtime: one per process, chosen by arch (cpu, cuda, vulkan, metal) and precision."""
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 
 from .errors import SimulationError
 
@@ -29,7 +31,8 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) 
         kwargs["cpu_max_num_threads"] = threads
     if _state["key"] is not None:
         ti.reset()
-    ti.init(**kwargs)
+    with contextlib.redirect_stdout(sys.stderr):  # ti.init prints "Starting on arch" to stdout
+        ti.init(**kwargs)
     if arch != "cpu" and ti.lang.impl.current_cfg().arch == ti.cpu:
         raise SimulationError(f"arch '{arch}' is not available on this machine")
     _state["key"] = key

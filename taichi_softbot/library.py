@@ -59,6 +59,14 @@ def load_set(name: str) -> list[Morphology]:
     raise MorphologyError(f"unknown morphology set '{name}'; known: {', '.join(set_names())}")
 
 
+def set_members(name: str) -> list[str]:
+    """Member names (file stems) of a named set, in file order."""
+    dirs = _set_dirs()
+    if name not in dirs:
+        raise MorphologyError(f"unknown morphology set '{name}'; known: {', '.join(set_names())}")
+    return [f.stem for f in _files(dirs[name])]
+
+
 def load_morphology(name: str) -> Morphology:
     """A morphology by path, by 'set/member' or by a member name unique across sets."""
     p = Path(name)
@@ -68,10 +76,14 @@ def load_morphology(name: str) -> Morphology:
     if "/" in name and name.split("/", 1)[0] in dirs:
         set_name, member = name.split("/", 1)
         cands = [f for f in _files(dirs[set_name]) if f.stem == member]
+        if not cands:
+            raise MorphologyError(f"set '{set_name}' has no member '{member}'; members: "
+                                  f"{', '.join(set_members(set_name))}")
     else:
         cands = [f for d in dirs.values() for f in _files(d) if f.stem == name]
     if len(cands) == 1:
         return read_morphology(cands[0])
     if len(cands) > 1:
         raise MorphologyError(f"morphology name '{name}' is ambiguous; use SET/{name}")
-    raise MorphologyError(f"no morphology file or set member named '{name}'")
+    raise MorphologyError(f"no morphology file or set member named '{name}' "
+                          f"(known sets: {', '.join(set_names())})")
