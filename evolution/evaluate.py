@@ -1,0 +1,159 @@
+"""Fitness of controllers: phase arrays -> one simulator batch -> metric -> mean over morphologies.
+
+An `EvaluationTask` is plain picklable data (phases, morphologies, preset, metric), so an
+executor may evaluate it here, in a worker process or on another machine, whole or in slices
+of controllers: every (controller, morphology) pair is simulated independently, so the fitness
+does not depend on how the batch is split (tests check this).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import numpy as np
+
+from taichi_softbot.errors import SimulationError
+from taichi_softbot.metrics import aggregate as aggregate_pairs
+from taichi_softbot.metrics import evaluate_metric
+from taichi_softbot.morphology import Morphology
+from taichi_softbot.preset import Preset
+
+
+@dataclass
+class EvaluationTask:
+    """C controllers on M morphologies; pair index = c * M + m (controller-major)."""
+    phases: np.ndarray              # float64 [C, M, nx, ny, nz], phase offsets in cycles
+    morphologies: list              # M Morphology objects
+    preset: Preset
+    metric: str = "dz"
+    aggregate: str = "mean"         # how pair fitness becomes controller fitness
+
+    @property
+    def n_controllers(self) -> int:
+        return int(self.phases.shape[0])
+
+    def slice(self, start: int, stop: int) -> "EvaluationTask":
+        return replace(self, phases=self.phases[start:stop])
+
+    def split(self, parts: int) -> list["EvaluationTask"]:
+        """Up to `parts` tasks of consecutive controllers (for a pool of workers)."""
+        bounds = np.linspace(0, self.n_controllers, max(1, parts) + 1).round().astype(int)
+        return [self.slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+@dataclass
+class EvaluationResult:
+    fitness: np.ndarray             # [C]; NaN where any pair of the controller failed
+    pair_fitness: np.ndarray        # [C, M]
+    reasons: list = field(default_factory=list)   # [C]: None, or why the controller failed
+    sim_time_s: float = 0.0         # seconds spent in the simulator
+
+    @property
+    def failed(self) -> np.ndarray:
+        return ~np.isfinite(self.fitness)
+
+    @property
+    def n_failed(self) -> int:
+        return int(self.failed.sum())
+
+    @classmethod
+    def concat(cls, parts: Sequence["EvaluationResult"]) -> "EvaluationResult":
+        return cls(np.concatenate([p.fitness for p in parts]),
+                   np.concatenate([p.pair_fitness for p in parts]),
+                   [r for p in parts for r in p.reasons],
+                   sum(p.sim_time_s for p in parts))
+
+
+def evaluate_task(task: EvaluationTask, simulator, max_pairs: int | None = None
+                  ) -> EvaluationResult:
+    """Simulate every pair of `task` with `simulator`, in calls of at most `max_pairs` pairs
+    (the last call padded to the same size so that no new fields or kernels are built).
+
+    Failures never raise and never get a made-up fitness: a controller whose phases are not
+    finite, a pair the engine reports as failed, or a batch the simulator refuses
+    (SimulationError) give NaN, with the reason kept.
+    """
+    C, M = task.phases.shape[:2]
+    canvas = task.phases.shape[2:]
+    reasons: list = [None] * C
+    finite = np.isfinite(task.phases.reshape(C, -1)).all(axis=1)
+    for c in np.flatnonzero(~finite):
+        reasons[c] = "decoder gave NaN/inf phase offsets"
+    # controller-major pairs; bad controllers run with zero phases to keep the batch shape
+    phases = np.where(finite[:, None, None, None, None], task.phases, 0.0).reshape(C * M, *canvas)
+    morphs = [task.morphologies[p % M] for p in range(C * M)]
+    n = C * M
+    size = n if not max_pairs else min(int(max_pairs), n)
+    pair_fit = np.full(n, np.nan)
+    t0 = time.perf_counter()
+    for start in range(0, n, max(size, 1)):
+        stop = min(start + size, n)
+        idx = np.arange(start, start + size) if stop - start == size else \
+            np.concatenate([np.arange(start, stop), np.full(size - (stop - start), start)])
+        try:
+            res = simulator.run([morphs[i] for i in idx], phases[idx])
+        except SimulationError as exc:
+            for p in range(start, stop):
+                c = p // M
+                reasons[c] = reasons[c] or f"simulation refused: {exc}"
+            continue
+        fit = evaluate_metric(task.metric, res)[: stop - start]
+        pair_fit[start:stop] = fit
+        why = res.reasons[: stop - start]
+        for k, r in enumerate(why):
+            c = (start + k) // M
+            if r is not None and reasons[c] is None:
+                reasons[c] = f"{task.morphologies[(start + k) % M].name or 'morphology'}: {r}"
+    sim_time = time.perf_counter() - t0
+    pair_fit[np.repeat(~finite, M)] = np.nan
+    fitness = aggregate_pairs(pair_fit, M, task.aggregate)
+    for c in np.flatnonzero(~np.isfinite(fitness)):
+        reasons[c] = reasons[c] or "non-finite fitness"
+    return EvaluationResult(fitness, pair_fit.reshape(C, M), reasons, sim_time)
+
+
+# -- one Simulator per worker process (used by in-process and pool executors alike) ----------
+_SIMULATORS: dict = {}
+
+
+def worker_simulator(preset: Preset, arch: str = "cpu", threads: int | None = None):
+    """The Simulator of this process for (preset, arch, threads), built once and reused."""
+    from taichi_softbot.simulator import Simulator
+    key = (json.dumps(preset.to_dict(), sort_keys=True, default=str), arch, threads)
+    sim = _SIMULATORS.get(key)
+    if sim is None:
+        sim = _SIMULATORS[key] = Simulator(preset, arch=arch, threads=threads)
+    return sim
+
+
+def evaluate_in_worker(task: EvaluationTask, arch: str = "cpu", threads: int | None = None,
+                       max_pairs: int | None = None) -> EvaluationResult:
+    """Picklable entry point: evaluate `task` with this process's own Simulator."""
+    return evaluate_task(task, worker_simulator(task.preset, arch, threads), max_pairs)
+
+
+class Evaluator:
+    """Genomes -> fitness: decode with `decoder`, evaluate with `executor` on `morphologies`."""
+
+    def __init__(self, decoder, executor, morphologies: Sequence[Morphology], preset: Preset,
+                 metric: str = "dz", aggregate: str = "mean"):
+        self.decoder = decoder
+        self.executor = executor
+        self.morphologies = list(morphologies)
+        self.preset = preset
+        self.metric = metric
+        self.aggregate = aggregate
+
+    def phases(self, genomes, optimizer=None) -> np.ndarray:
+        return self.decoder.decode(genomes, self.morphologies, optimizer)
+
+    def evaluate_phases(self, phases: np.ndarray) -> EvaluationResult:
+        task = EvaluationTask(np.asarray(phases, dtype=np.float64), self.morphologies,
+                              self.preset, self.metric, self.aggregate)
+        return self.executor.evaluate(task)
+
+    def __call__(self, genomes, optimizer=None) -> tuple[EvaluationResult, np.ndarray]:
+        phases = self.phases(genomes, optimizer)
+        return self.evaluate_phases(phases), phases

@@ -1,0 +1,81 @@
+"""Executors: where evaluation tasks run (registry EXECUTORS). ``local`` = this process.
+
+An executor takes an `EvaluationTask` (picklable: phases [C, M, nx, ny, nz], morphologies,
+preset, metric) and returns an `EvaluationResult` with one fitness per controller. A pool of
+workers, each holding its own Simulator, can implement `evaluate` as::
+
+    parts = task.split(n_workers)
+    results = pool.map(evaluate_in_worker, parts)      # evolution.evaluate.evaluate_in_worker
+    return EvaluationResult.concat(results)
+
+which gives the same fitness as `local`, since every pair is simulated independently.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+from taichi_softbot.dataconf import from_dict
+from taichi_softbot.errors import ConfigError
+
+from .evaluate import EvaluationResult, EvaluationTask, evaluate_task, worker_simulator
+from .registry import EXECUTORS
+
+
+class Executor(ABC):
+    """Runs evaluation tasks; built with the Taichi arch, threads and its options dataclass."""
+
+    name = "executor"
+    options_class: type | None = None
+
+    def __init__(self, arch: str = "cpu", threads: int | None = None, options=None):
+        self.arch = arch
+        self.threads = threads
+        if self.options_class is not None and (options is None or isinstance(options, dict)):
+            options = from_dict(self.options_class, options or {}, prefix="run.executor_options.")
+        elif self.options_class is None and options:
+            raise ConfigError(f"executor '{self.name}' takes no options; got "
+                              f"{', '.join(sorted(options))}")
+        self.options = options
+
+    @abstractmethod
+    def evaluate(self, task: EvaluationTask) -> EvaluationResult:
+        """Fitness of every controller of `task`, in order."""
+
+    def close(self) -> None:
+        """Release workers or connections (nothing to do in-process)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+@dataclass
+class LocalOptions:
+    # Most (controller, morphology) pairs per simulator call; null: the whole population in one
+    # batch (the fastest on one device). Smaller values bound memory on big populations.
+    max_pairs: int | None = None
+
+    def check(self):
+        if self.max_pairs is not None and self.max_pairs < 1:
+            raise ConfigError(f"run.executor_options.max_pairs must be >= 1 or null, "
+                              f"got {self.max_pairs}")
+
+
+@EXECUTORS.register("local")
+class LocalExecutor(Executor):
+    """Evaluates in this process with one Simulator, the whole batch in one call."""
+
+    name = "local"
+    options_class = LocalOptions
+
+    def evaluate(self, task: EvaluationTask) -> EvaluationResult:
+        sim = worker_simulator(task.preset, self.arch, self.threads)
+        return evaluate_task(task, sim, self.options.max_pairs)
+
+
+def make_executor(name: str, arch: str = "cpu", threads: int | None = None,
+                  options=None) -> Executor:
+    return EXECUTORS.get(name)(arch=arch, threads=threads, options=options)

@@ -1,0 +1,280 @@
+"""`python -m evolution.run` (`softbot-evolve`): evolve controllers for one seed, resumably.
+
+    python -m evolution.run --algo neat --dict fd            # the paper's experiment, seed 0
+    python -m evolution.run --config my.yaml --set algorithm.pop_size=20 --seed 3
+    python -m evolution.run --resume runs/neat-fd-authors-s0-20261212-201500
+
+Data flow, one way: optimiser.ask() -> genomes -> decoder -> phases [P, M, nx, ny, nz] ->
+executor (one simulator batch) -> mean fitness over the morphologies -> optimiser.tell() ->
+run store. One `np.random.default_rng(seed)` is the only source of randomness, and a checkpoint
+after every generation holds its state, so a resumed run ends exactly as an uninterrupted one.
+Exit codes: 0 done (or already finished), 2 bad input (one line on stderr), 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from taichi_softbot.errors import SoftbotError
+
+from .config import ResolvedRun, default_out_dir, load_run_config, resolve_config, set_key
+from .progress import ProgressBar
+from .store import RunStore, StoreError, fitness_stats
+
+
+class _DeferInterrupt:
+    """Hold Ctrl-C while the store is written, then raise it, so files stay consistent."""
+
+    def __enter__(self):
+        self.hit = False
+        self.old = None
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, *_):
+        self.hit = True
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        if self.hit and exc[0] is None:
+            raise KeyboardInterrupt
+        return False
+
+
+class Run:
+    """One evolution run in one folder: start fresh or from its checkpoint, then `loop`."""
+
+    def __init__(self, resolved: ResolvedRun, store: RunStore, quiet: bool = False):
+        self.cfg = resolved
+        self.store = store
+        self.quiet = quiet
+        self.rng = np.random.default_rng(resolved.run.seed)
+        self.optimizer = resolved.make_optimizer(self.rng)
+        self.generation = 0             # next generation to evaluate
+        self.best_so_far = -math.inf
+        self.champion: dict | None = None
+        self.executor = None
+        self.evaluator = None
+
+    # -- state ----------------------------------------------------------------------------
+    def state(self) -> dict:
+        return {"generation": self.generation,
+                "optimizer": self.optimizer.state_dict(),
+                "rng": self.rng.bit_generator.state,
+                "best_so_far": self.best_so_far,
+                "champion": self.champion,
+                "generations": self.cfg.generations}
+
+    def restore(self, state: dict) -> None:
+        """Continue from a checkpoint; history rows and champions beyond it are dropped."""
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.rng.bit_generator.state = state["rng"]   # after construction: it may draw
+        self.generation = int(state["generation"])
+        self.best_so_far = float(state["best_so_far"])
+        self.champion = state["champion"]
+        self.store.remove_temp_files()
+        self.store.truncate_history(self.generation)
+        self.store.drop_champions_from(self.generation)
+
+    @property
+    def finished(self) -> bool:
+        return self.generation >= self.cfg.generations
+
+    # -- one generation -------------------------------------------------------------------
+    def step(self) -> dict:
+        """Evaluate one generation, tell the optimiser, and write history, champions and
+        the checkpoint (in that order). Returns the history row."""
+        opt, g = self.optimizer, self.generation
+        genomes = list(opt.ask())
+        t0 = time.perf_counter()
+        result, phases = self.evaluator(genomes, opt)
+        eval_time = time.perf_counter() - t0
+        fit = np.asarray(result.fitness, dtype=np.float64)
+        stats = fitness_stats(fit)
+        record = None
+        nodes = connections = None
+        if np.isfinite(fit).any():
+            ib = int(np.nanargmax(np.where(np.isfinite(fit), fit, np.nan)))
+            gs = opt.genome_stats(genomes[ib])
+            nodes, connections = gs.get("nodes"), gs.get("connections")
+            record = self.store.champion_record(
+                g, fit[ib], opt.genome_to_dict(genomes[ib]), phases[ib],
+                self.cfg.morphologies, result.pair_fitness[ib],
+                extra={"index": ib, "nodes": nodes, "connections": connections})
+        opt.tell([float(v) for v in fit])
+        species = opt.stats().get("species")   # figures of the generation just told
+        new_best = math.isfinite(stats["best"]) and stats["best"] > self.best_so_far
+        if new_best:
+            self.best_so_far = stats["best"]
+            self.champion = record
+        row = {"generation": g, **stats,
+               "best_so_far": self.best_so_far if math.isfinite(self.best_so_far) else math.nan,
+               "species": species, "nodes": nodes, "connections": connections,
+               "failed": result.n_failed, "evals": len(genomes),
+               "eval_time_s": round(eval_time, 4),
+               "evals_per_s": round(len(genomes) / eval_time, 2) if eval_time > 0 else None}
+        with _DeferInterrupt():
+            self.store.append_history(row)
+            if record is not None:
+                self.store.write_champion(record)
+            if new_best:
+                self.store.write_champion(record, best=True)
+            self.generation = g + 1
+            self.store.write_checkpoint(self.state())
+        return row
+
+    def loop(self) -> int:
+        """Run the remaining generations; returns the exit code (0 done, 130 interrupted)."""
+        bar = ProgressBar(self.cfg.generations, self.generation, enabled=not self.quiet)
+        self.executor = self.cfg.make_executor()
+        self.evaluator = self.cfg.make_evaluator(self.executor)
+        try:
+            while not self.finished:
+                row = self.step()
+                bar.update(self.generation, self.best_so_far, row["evals_per_s"] or 0.0,
+                           row["failed"])
+        except KeyboardInterrupt:
+            bar.close()
+            if not self.quiet:
+                print(f"interrupted; {self.generation} generation(s) saved. Continue with: "
+                      f"python -m evolution.run --resume {self.store.path}", file=sys.stderr)
+            return 130
+        finally:
+            self.executor.close()
+        bar.close()
+        if not self.quiet:
+            best = (f"{self.best_so_far * 1e3:+.4f} mm" if math.isfinite(self.best_so_far)
+                    else "none (every evaluation failed)")
+            print(f"done: {self.generation} generations, best fitness {best}; "
+                  f"{self.store.path}", file=sys.stderr)
+        return 0
+
+
+# -- command line ----------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit code 2, as every other input error
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m evolution.run",
+                description="Evolve soft-actuator controllers (one seed) into a run folder.")
+    p.add_argument("--algo", help="optimiser (evolution.registry.OPTIMIZERS); default neat")
+    p.add_argument("--dict", dest="dictionary",
+                   help="activation dictionary of CPPN optimisers (fd, rd, ...); default fd")
+    p.add_argument("--config", metavar="FILE.yaml", help="run configuration (YAML)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, dotted (algorithm.pop_size=20); repeatable")
+    p.add_argument("--generations", type=int, metavar="N", help="default 200")
+    p.add_argument("--pop-size", type=int, metavar="N",
+                   help="algorithm.pop_size; default the optimiser's (50)")
+    p.add_argument("--seed", type=int, metavar="N", help="default 0")
+    p.add_argument("--sams", help="morphology set name or folder; default authors")
+    p.add_argument("--preset", help="physics preset name or YAML; default paper")
+    p.add_argument("--metric", help="fitness metric; default the preset's (dz)")
+    p.add_argument("--executor", help="executor (local, processes, dask); default local")
+    p.add_argument("--workers", type=int,
+                   help="worker processes of the processes/dask executors "
+                        "(run.executor_options.workers)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler of the dask executor, e.g. tcp://host:8786 "
+                        "(run.executor_options.scheduler); default a local cluster")
+    p.add_argument("--out", metavar="DIR",
+                   help="run folder; default runs/<algo>-<dict>-<sams>-s<seed>-<timestamp>")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
+    p.add_argument("--arch", help="Taichi backend: cpu (default), cuda, vulkan, metal, gpu")
+    p.add_argument("--threads", type=int, metavar="N", help="CPU threads of the Taichi runtime")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
+    return p
+
+
+_FLAG_KEYS = {"algo": "run.algo", "dictionary": "run.dict", "generations": "run.generations",
+              "pop_size": "algorithm.pop_size", "seed": "run.seed", "sams": "run.sams",
+              "preset": "run.preset", "metric": "run.metric", "executor": "run.executor",
+              "out": "run.out", "arch": "run.arch", "threads": "run.threads",
+              "workers": "run.executor_options.workers",
+              "scheduler": "run.executor_options.scheduler"}
+# may change when a run is resumed (the result does not depend on where it is evaluated)
+_RESUMABLE = ("generations", "arch", "threads", "workers", "scheduler")
+
+
+def _flag_values(args) -> dict:
+    return {key: getattr(args, a) for a, key in _FLAG_KEYS.items() if getattr(args, a) is not None}
+
+
+def start_run(args) -> int:
+    data = load_run_config(args.config, args.overrides, _flag_values(args))
+    resolved = resolve_config(data)
+    out = Path(resolved.run.out) if resolved.run.out else default_out_dir(resolved.run)
+    resolved.run.out = str(out)
+    store = RunStore(out)
+    if store.holds_run():  # checked before the optimiser is built
+        raise StoreError(f"{out} already holds a run; continue it with --resume {out} "
+                         f"or choose another --out")
+    run = Run(resolved, store, args.quiet)
+    store.create(resolved.to_dict())
+    if not args.quiet:
+        print(f"run folder: {out}", file=sys.stderr)
+    return run.loop()
+
+
+def resume_run(args) -> int:
+    bad = [a for a in _FLAG_KEYS if getattr(args, a) is not None and a not in _RESUMABLE]
+    if args.config or args.overrides or bad:
+        what = "--config" if args.config else ("--set" if args.overrides
+                                                else "--" + bad[0].replace("_", "-"))
+        raise StoreError(f"--resume continues a run with its saved config.yaml; {what} cannot "
+                         f"change it (allowed with --resume: --generations, --arch, --threads, "
+                         f"--workers, --scheduler)")
+    store = RunStore(args.resume)
+    if not store.path.is_dir():
+        raise StoreError(f"--resume {args.resume}: no such run folder")
+    data = store.read_config()
+    for a in _RESUMABLE:
+        if getattr(args, a) is not None:
+            set_key(data, _FLAG_KEYS[a], getattr(args, a))
+    data.setdefault("run", {})["out"] = str(store.path)
+    resolved = resolve_config(data)
+    state = store.read_checkpoint()
+    run = Run(resolved, store, args.quiet)
+    if state is not None:
+        run.restore(state)
+    else:  # killed before the first generation finished: start over in the same folder
+        store.remove_temp_files()
+        store.truncate_history(0)
+        store.drop_champions_from(0)
+    if run.finished:
+        if not args.quiet:
+            print(f"{store.path}: the run is already finished ({run.generation} of "
+                  f"{resolved.generations} generations); nothing to do", file=sys.stderr)
+        return 0
+    if any(getattr(args, a) is not None for a in _RESUMABLE):
+        store.write_config(resolved.to_dict())
+    if not args.quiet:
+        print(f"resuming {store.path} at generation {run.generation}", file=sys.stderr)
+    return run.loop()
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return resume_run(args) if args.resume else start_run(args)
+    except SoftbotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # before the first generation started
+        print("interrupted before the run started", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
