@@ -26,7 +26,7 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) 
     if _state["key"] == key:
         return _state["generation"]
     kwargs = dict(arch=getattr(ti, arch), default_fp=getattr(ti, precision),
-                  default_ip=ti.i32, offline_cache=True, log_level=ti.WARN)
+                  default_ip=ti.i32, offline_cache=True)
     if threads and arch == "cpu":
         kwargs["cpu_max_num_threads"] = threads
     if _state["key"] is not None:

@@ -1,0 +1,332 @@
+"""`python -m evolution.experiment CONFIG.yaml`: the paper's grid of runs in one experiment folder.
+
+    python -m evolution.experiment configs/experiments/paper.yaml --jobs 2
+    python -m evolution.experiment configs/experiments/quick.yaml --set preset=paper-clean
+
+Grid: algorithm x dictionary (CPPN optimisers only) x SAM group x seed. Every cell is a normal
+run folder (`python -m evolution.run`) under EXP/runs/, listed in EXP/index.csv. Finished runs are
+skipped, interrupted ones resumed from their checkpoint, so rerunning the command completes an
+experiment. Afterwards every champion is simulated on all morphologies of its group
+(robustness.csv), which `python -m evolution.analyze EXP` turns into the paper's report.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+import numpy as np
+import yaml
+
+from taichi_softbot.dataconf import apply_overrides, from_dict, load_yaml, to_dict
+from taichi_softbot.errors import ConfigError, SoftbotError
+
+INDEX_COLUMNS = ["run_id", "algo", "dict", "group", "seed", "status", "generations_done",
+                 "generations", "path", "error"]
+ROBUSTNESS_COLUMNS = ["run_id", "algo", "dict", "group", "seed", "morphology", "fitness"]
+
+
+@dataclass
+class ExperimentConfig:
+    name: str = "experiment"
+    preset: str = "paper"
+    preset_overrides: dict = field(default_factory=dict)
+    algorithms: list[str] = field(default_factory=lambda: ["neat", "hyperneat", "sga"])
+    dictionaries: list[str] = field(default_factory=lambda: ["fd", "rd"])
+    groups: list[str] = field(default_factory=lambda: ["nf", "nw"])
+    seeds: int | list[int] = 20          # a count (seeds 0..n-1) or an explicit list
+    generations: int = 200
+    pop_size: int = 50
+    metric: str | None = None            # null: the preset's
+    algorithm: dict = field(default_factory=dict)   # per-algorithm settings: {neat: {...}}
+    out: str | None = None               # null: experiments/<name>
+
+    def check(self) -> None:
+        if self.generations < 1 or self.pop_size < 1:
+            raise ConfigError("generations and pop_size must be >= 1")
+        if isinstance(self.seeds, int) and self.seeds < 1:
+            raise ConfigError(f"seeds must be >= 1 (a count) or a list, got {self.seeds}")
+        for k in ("algorithms", "groups"):
+            if not getattr(self, k):
+                raise ConfigError(f"{k} must not be empty")
+        bad = sorted(set(self.algorithm) - set(self.algorithms))
+        if bad:
+            raise ConfigError(f"algorithm.{bad[0]}: not one of the grid's algorithms "
+                              f"({', '.join(self.algorithms)})")
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
+
+
+@dataclass
+class Cell:
+    algo: str
+    dict: str | None
+    group: str
+    seed: int
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.algo}-{self.dict or 'none'}-{self.group}-s{self.seed:02d}"
+
+
+def uses_dictionary(algo: str) -> bool:
+    from .config import _accepts
+    from .registry import OPTIMIZERS
+    return _accepts(OPTIMIZERS.get(algo), "activation_options", explicit=True)
+
+
+def grid(cfg: ExperimentConfig) -> list[Cell]:
+    cells = []
+    for algo in cfg.algorithms:
+        dicts = cfg.dictionaries if uses_dictionary(algo) else [None]
+        for d in dicts:
+            for group in cfg.groups:
+                for seed in cfg.seed_list:
+                    cells.append(Cell(algo, d, group, seed))
+    return cells
+
+
+def run_config(cfg: ExperimentConfig, cell: Cell, threads: int | None) -> dict:
+    """The run mapping of one cell, as `python -m evolution.run --config` reads it."""
+    run = {"algo": cell.algo, "generations": cfg.generations, "seed": cell.seed,
+           "sams": cell.group, "preset": cfg.preset}
+    if cell.dict:
+        run["dict"] = cell.dict
+    if cfg.metric:
+        run["metric"] = cfg.metric
+    if threads:
+        run["threads"] = threads
+    algorithm = {"pop_size": cfg.pop_size, **cfg.algorithm.get(cell.algo, {})}
+    return {"run": run, "algorithm": algorithm, "preset_overrides": dict(cfg.preset_overrides)}
+
+
+class Experiment:
+    """An experiment folder: its config, the grid's run folders, the index and robustness."""
+
+    def __init__(self, cfg: ExperimentConfig, path: Path):
+        self.cfg = cfg
+        self.path = Path(path)
+        self.cells = grid(cfg)
+
+    def run_dir(self, cell: Cell) -> Path:
+        return self.path / "runs" / cell.run_id
+
+    def progress_of(self, cell: Cell) -> int:
+        """Generations finished (checkpointed) by a cell's run; 0 when it never started."""
+        from .store import RunStore
+        store = RunStore(self.run_dir(cell))
+        try:
+            state = store.read_checkpoint()
+        except SoftbotError:
+            return 0
+        return int(state["generation"]) if state else 0
+
+    def check(self) -> None:
+        """Resolve one run config per (algo, dict, group) so bad names fail before any work."""
+        from .config import resolve_config
+        seen = set()
+        for cell in self.cells:
+            key = (cell.algo, cell.dict, cell.group)
+            if key not in seen:
+                seen.add(key)
+                resolve_config(run_config(self.cfg, cell, None))
+
+    def write_index(self, errors: dict) -> list[dict]:
+        rows = []
+        for cell in self.cells:
+            done = self.progress_of(cell)
+            if cell.run_id in errors:
+                status = "failed"
+            elif done >= self.cfg.generations:
+                status = "done"
+            elif done > 0 or self.run_dir(cell).exists():
+                status = "partial"
+            else:
+                status = "missing"
+            rows.append({"run_id": cell.run_id, "algo": cell.algo, "dict": cell.dict or "none",
+                         "group": cell.group, "seed": cell.seed, "status": status,
+                         "generations_done": done, "generations": self.cfg.generations,
+                         "path": str(Path("runs") / cell.run_id),
+                         "error": errors.get(cell.run_id, "")})
+        _write_csv(self.path / "index.csv", INDEX_COLUMNS, rows)
+        return rows
+
+    def _run_cell(self, cell: Cell, threads: int | None, in_process: bool) -> str | None:
+        """Start or resume one run; returns an error line, or None on success."""
+        rd = self.run_dir(cell)
+        if rd.joinpath("config.yaml").is_file():
+            argv = ["--resume", str(rd), "--generations", str(self.cfg.generations), "--quiet"]
+        else:
+            cfg_path = self.path / "configs" / f"{cell.run_id}.yaml"
+            cfg_path.parent.mkdir(parents=True, exist_ok=True)
+            cfg_path.write_text(yaml.safe_dump(run_config(self.cfg, cell, threads),
+                                               sort_keys=False))
+            if rd.exists() and not any(rd.iterdir()):
+                rd.rmdir()
+            argv = ["--config", str(cfg_path), "--out", str(rd), "--quiet"]
+        if in_process:
+            from .run import main as run_main
+            err = io.StringIO()
+            old, sys.stderr = sys.stderr, err
+            try:
+                code = run_main(argv)
+            finally:
+                sys.stderr = old
+            text = err.getvalue()
+        else:
+            p = subprocess.run([sys.executable, "-m", "evolution.run", *argv],
+                               capture_output=True, text=True)
+            code, text = p.returncode, p.stderr
+        if code == 130:
+            raise KeyboardInterrupt
+        if code != 0:
+            lines = [ln for ln in text.strip().splitlines() if ln.strip()]
+            return (lines[-1] if lines else f"exit code {code}")[:300]
+        return None
+
+    def run(self, jobs: int = 1, quiet: bool = False) -> list[dict]:
+        self.path.mkdir(parents=True, exist_ok=True)
+        (self.path / "experiment.yaml").write_text(yaml.safe_dump(to_dict(self.cfg),
+                                                                  sort_keys=False))
+        todo = [c for c in self.cells if self.progress_of(c) < self.cfg.generations]
+        total = len(self.cells) * self.cfg.generations
+        errors: dict[str, str] = {}
+        if not quiet:
+            print(f"{self.path}: {len(self.cells)} runs, {len(self.cells) - len(todo)} already "
+                  f"finished, {len(todo)} to run with {jobs} job(s)", file=sys.stderr)
+        stop = threading.Event()
+
+        def report():
+            t0 = time.time()
+            while not stop.wait(1.0):
+                done = sum(self.progress_of(c) for c in self.cells)
+                runs = sum(self.progress_of(c) >= self.cfg.generations for c in self.cells)
+                print(f"\r[{runs}/{len(self.cells)} runs, {done}/{total} generations, "
+                      f"{time.time() - t0:.0f} s]", end="", file=sys.stderr, flush=True)
+
+        reporter = threading.Thread(target=report, daemon=True)
+        if not quiet:
+            reporter.start()
+        threads = max(1, (os.cpu_count() or 1) // jobs) if jobs > 1 else None
+        try:
+            if jobs <= 1:
+                for c in todo:
+                    e = self._run_cell(c, threads, in_process=True)
+                    if e:
+                        errors[c.run_id] = e
+            else:
+                with ThreadPoolExecutor(jobs) as pool:
+                    for c, e in zip(todo, pool.map(lambda c: self._run_cell(c, threads, False),
+                                                   todo)):
+                        if e:
+                            errors[c.run_id] = e
+        finally:
+            stop.set()
+            if not quiet and reporter.is_alive():
+                reporter.join()
+                print(file=sys.stderr)
+            rows = self.write_index(errors)
+        self.robustness(quiet=quiet)
+        if not quiet:
+            counts = {s: sum(r["status"] == s for r in rows) for s in
+                      ("done", "partial", "missing", "failed")}
+            print(f"{self.path}: " + ", ".join(f"{v} {k}" for k, v in counts.items() if v),
+                  file=sys.stderr)
+            for rid, e in errors.items():
+                print(f"  {rid}: {e}", file=sys.stderr)
+        return rows
+
+    def robustness(self, quiet: bool = True) -> Path:
+        """Simulate every finished run's champion on all morphologies of its group."""
+        import json
+
+        from taichi_softbot import Simulator, load_set
+        from taichi_softbot.preset import load_preset, preset_from_dict
+        from .store import morphology_keys
+
+        base = load_preset(self.cfg.preset)
+        preset = preset_from_dict({**base.to_dict(), **self.cfg.preset_overrides},
+                                  name=base.name) if self.cfg.preset_overrides else base
+        metric = self.cfg.metric or preset.metric
+        sim = Simulator(preset)
+        rows = []
+        for group in self.cfg.groups:
+            morphs = load_set(group)
+            keys = morphology_keys(morphs)
+            cells = [c for c in self.cells if c.group == group
+                     and (self.run_dir(c) / "champion.json").is_file()]
+            batch_m, batch_p, owners = [], [], []
+            for c in cells:
+                champ = json.loads((self.run_dir(c) / "champion.json").read_text())
+                for k, m in zip(keys, morphs):
+                    if k not in champ.get("phases", {}):
+                        continue
+                    batch_m.append(m)
+                    batch_p.append(np.asarray(champ["phases"][k], dtype=np.float64))
+                    owners.append((c, k))
+            if not batch_m:
+                continue
+            fit = sim.run(batch_m, np.stack(batch_p)).fitness(metric)
+            for (c, k), f in zip(owners, fit):
+                rows.append({"run_id": c.run_id, "algo": c.algo, "dict": c.dict or "none",
+                             "group": group, "seed": c.seed, "morphology": k,
+                             "fitness": "nan" if not math.isfinite(f) else repr(float(f))})
+        out = self.path / "robustness.csv"
+        _write_csv(out, ROBUSTNESS_COLUMNS, rows)
+        return out
+
+
+def _write_csv(path: Path, columns, rows) -> None:
+    from .store import atomic_write_bytes
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def load_experiment_config(path, overrides=()) -> ExperimentConfig:
+    data = apply_overrides(load_yaml(path), overrides)
+    data.setdefault("name", Path(path).stem)
+    return from_dict(ExperimentConfig, data)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m evolution.experiment", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config", help="experiment YAML (configs/experiments/paper.yaml)")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once on the local cores")
+    ap.add_argument("--out", help="experiment folder; default experiments/<name>")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override an experiment key, e.g. --set preset=paper-clean")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        if a.jobs < 1:
+            raise ConfigError(f"--jobs must be >= 1, got {a.jobs}")
+        cfg = load_experiment_config(a.config, a.set)
+        out = Path(a.out or cfg.out or Path("experiments") / cfg.name)
+        exp = Experiment(cfg, out)
+        exp.check()
+        rows = exp.run(jobs=a.jobs, quiet=a.quiet)
+    except SoftbotError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+    return 0 if all(r["status"] == "done" for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
