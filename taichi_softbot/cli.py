@@ -1,4 +1,4 @@
-"""Command line: ``python -m taichi_softbot {simulate,bench} ...``.
+"""Command line: ``python -m taichi_softbot {simulate,bench,show} ...``.
 
 Every user-input problem ends as one line on stderr and exit code 2, never a traceback.
 """
@@ -64,6 +64,11 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_show(args) -> int:
+    from .show import main as show_main
+    return show_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m taichi_softbot",
                                 description="Voxel soft actuator simulator (Taichi).")
@@ -89,6 +94,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", type=int, default=3)
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_bench)
+
+    v = sub.add_parser("show", help="pictures of one champion: voxels, trajectory, CPPN")
+    v.add_argument("target", help="run folder or champion JSON")
+    v.add_argument("--morphology", help="which of the champion's morphologies (default: first)")
+    v.add_argument("--out", help="output folder (default RUN_DIR/show)")
+    v.add_argument("--animate", action="store_true", help="also write a GIF of the bending")
+    v.add_argument("--arch", default="cpu")
+    v.set_defaults(func=cmd_show)
     return p
 
 

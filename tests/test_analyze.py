@@ -1,0 +1,239 @@
+"""The experiment report on small synthetic experiment folders with a known answer."""
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from evolution.analyze import (AnalysisError, build_report, champion_complexity,
+                               load_experiment, main)
+from evolution.store import HISTORY_COLUMNS, RunStore
+
+LEVEL = {"neat": 10e-3, "hyperneat": 5e-3, "sga": 1e-3}   # final fitness (m) per algorithm
+MORPHS = [f"m{i}" for i in range(9)]
+
+
+def neat_genome(n_hidden: int, acts: list[str]) -> dict:
+    """A CPPN: 4 inputs, output 0, hidden 1..n_hidden in a chain; activations in node order."""
+    nodes = [{"key": k, "activation": acts[k % len(acts)], "aggregation": "sum", "bias": 0.0,
+              "response": 1.0} for k in range(n_hidden + 1)]
+    conns = [{"in": -1, "out": 1 if n_hidden else 0, "weight": 1.0, "enabled": True,
+              "innovation": 1},
+             {"in": -2, "out": 0, "weight": 1.0, "enabled": False, "innovation": 2}]
+    for k in range(1, n_hidden + 1):
+        conns.append({"in": k, "out": k + 1 if k < n_hidden else 0, "weight": 0.5,
+                      "enabled": True, "innovation": 10 + k})
+    return {"key": 1, "num_inputs": 4, "num_outputs": 1, "fitness": None, "nodes": nodes,
+            "connections": conns}
+
+
+def substrate() -> dict:
+    """4 inputs (0-3), hidden 4, 5, 6, output 7; neuron 6 has input but no path to the output."""
+    links = [[0, 4, 1.0], [1, 4, 1.0], [4, 5, 1.0], [5, 7, 1.0], [2, 6, 1.0], [3, 7, 1.0]]
+    return {"substrate": "toy", "coords": [[i, 0] for i in range(8)],
+            "inputs": ["x", "y", "z", "material"], "layers": ["input", "h", "output"],
+            "bias": [0.0] * 8, "activation": "relu", "output_activation": "identity",
+            "links": links}
+
+
+def make_experiment(root, seeds=5, generations=12, drop=(), partial=(), fd_bonus=2e-3,
+                    algos=("neat", "hyperneat", "sga"), dicts=("fd", "rd")):
+    """An experiment folder whose final best-so-far values are LEVEL[algo] (+ fd_bonus for fd)
+    plus a little seeded noise; robustness on 9 morphologies follows the same levels."""
+    rng = np.random.default_rng(7)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "experiment.yaml").write_text(yaml.safe_dump(
+        {"name": "synthetic", "preset": "paper", "algorithms": list(algos),
+         "dictionaries": list(dicts), "groups": ["nf"], "seeds": seeds,
+         "generations": generations, "pop_size": 8}))
+    index, rob = [], []
+    for algo in algos:
+        for d in (dicts if algo != "sga" else ["none"]):
+            for s in range(seeds):
+                rid = f"{algo}-{d}-nf-s{s:02d}"
+                rel = f"runs/{rid}"
+                final = LEVEL[algo] + (fd_bonus if d == "fd" else 0.0) + rng.normal(0, 2e-4)
+                status = "done"
+                if rid in drop:
+                    status = "missing"
+                else:
+                    store = RunStore(root / rel)
+                    store.create({"run": {"algo": algo}})
+                    n = generations // 2 if rid in partial else generations
+                    if rid in partial:
+                        status = "partial"
+                    curve = final * (1 - np.exp(-np.arange(1, generations + 1) / 3.0))
+                    curve = np.maximum.accumulate(curve)
+                    for gnr in range(n):
+                        row = {c: 0 for c in HISTORY_COLUMNS}
+                        row.update(generation=gnr, best=curve[gnr], best_so_far=curve[gnr])
+                        store.append_history(row)
+                    if algo == "sga":
+                        genome = {"values": [0.0] * 10, "layout": "flat"}
+                    else:
+                        genome = neat_genome(2 if d == "fd" else 1,
+                                             ["sin", "gauss"] if d == "fd" else ["tanh"])
+                        if algo == "hyperneat":
+                            genome["substrate"] = substrate()
+                    (root / rel / "champion.json").write_text(json.dumps(
+                        {"generation": n - 1, "fitness": float(curve[n - 1]), "genome": genome,
+                         "phases": {}}))
+                    if status == "done":
+                        for m in MORPHS:
+                            rob.append({"run_id": rid, "algo": algo, "dict": d, "group": "nf",
+                                        "seed": s, "morphology": m,
+                                        "fitness": final + rng.normal(0, 1e-3)})
+                index.append({"run_id": rid, "algo": algo, "dict": d, "group": "nf", "seed": s,
+                              "status": status, "generations_done": 0,
+                              "generations": generations, "path": rel, "error": ""})
+    for name, rows in (("index.csv", index), ("robustness.csv", rob)):
+        with open(root / name, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    return root
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = make_experiment(tmp_path_factory.mktemp("exp") / "exp", seeds=10,
+                           drop=("hyperneat-rd-nf-s04",), partial=("sga-none-nf-s03",))
+    return root, build_report(root)
+
+
+def _read(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_ranking_of_a_clear_experiment(report):
+    _, rep = report
+    assert rep.rankings["performance/nf/fd"] == "neat > hyperneat > sga"
+    assert rep.rankings["performance/nf/rd"] == "neat > hyperneat > sga"
+    # fd is 2 mm better than rd in every seed: both paired tests agree
+    assert rep.rankings["paired/nf/neat/fd-rd"] == "fd > rd"
+    assert rep.rankings["robustness/nf"].startswith("neat-fd")
+    assert rep.rankings["robustness/nf"].endswith("> sga")
+
+
+def test_missing_and_partial_runs_are_reported(report):
+    root, rep = report
+    ids = {r.run_id: r.status for r in rep.incomplete}
+    assert ids == {"hyperneat-rd-nf-s04": "missing", "sga-none-nf-s03": "partial"}
+    text = rep.path.read_text()
+    assert "hyperneat-rd-nf-s04" in text and "sga-none-nf-s03" in text
+    finals = {(r["dict"], r["algo"]): r for r in _read(rep.path.parent / "tables" /
+                                                       "performance_final.csv")}
+    assert finals[("rd", "hyperneat")]["n"] == "9" and finals[("rd", "hyperneat")]["n_runs"] == "10"
+    assert finals[("fd", "sga")]["n"] == "9" and finals[("fd", "sga")]["n_runs"] == "10"
+    assert finals[("fd", "neat")]["n"] == "10"
+    paired = _read(rep.path.parent / "tables" / "performance_paired.csv")
+    hn = [p for p in paired if p["algo"] == "hyperneat"][0]
+    assert hn["n_pairs"] == "9" and hn["unpaired_seeds"] == "4"
+
+
+def test_a_run_whose_history_is_short_is_partial_even_if_the_index_says_done(tmp_path):
+    root = make_experiment(tmp_path / "e", seeds=3, partial=("neat-fd-nf-s01",),
+                           algos=("neat",), dicts=("fd",))
+    rows = _read(root / "index.csv")
+    for r in rows:
+        r["status"] = "done"
+    with open(root / "index.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    exp = load_experiment(root)
+    st = {r.run_id: r.status for r in exp.runs}
+    assert st["neat-fd-nf-s01"] == "partial"
+    assert any("index says done" in n for r in exp.runs for n in r.notes)
+
+
+def test_every_named_figure_is_a_valid_image(report):
+    import re
+
+    import matplotlib.image as mpimg
+    _, rep = report
+    text = rep.path.read_text()
+    named = re.findall(r"\]\(([^)]+\.(?:png|pdf))\)", text)
+    assert any(n.endswith(".png") for n in named) and any(n.endswith(".pdf") for n in named)
+    for n in named:
+        p = rep.path.parent / n
+        assert p.is_file() and p.stat().st_size > 0, n
+        if n.endswith(".png"):
+            img = mpimg.imread(p)
+            assert img.shape[0] > 50 and img.shape[1] > 50
+        else:
+            assert p.read_bytes()[:4] == b"%PDF"
+    for t in rep.tables:
+        assert t.is_file() and t.read_text().splitlines()[0]
+
+
+def test_complexity_counts_read_from_the_genome(report):
+    _, rep = report
+    rows = {(r["algo"], r["dict"]): r for r in _read(rep.path.parent / "tables" / "complexity.csv")}
+    # NEAT fd: 2 hidden nodes, enabled connections 1 + 2 (one disabled)
+    assert float(rows[("neat", "fd")]["hidden_mean"]) == 2
+    assert float(rows[("neat", "fd")]["connections_mean"]) == 3
+    assert float(rows[("neat", "rd")]["connections_mean"]) == 2
+    # HyperNEAT: 6 substrate links; hidden 4 and 5 lie on an input-output path, 6 does not
+    assert float(rows[("hyperneat", "fd")]["connections_mean"]) == 6
+    assert float(rows[("hyperneat", "fd")]["hidden_mean"]) == 2
+    assert float(rows[("hyperneat", "fd")]["hidden_total_mean"]) == 3
+    assert float(rows[("hyperneat", "fd")]["cppn_hidden_mean"]) == 2
+    assert ("sga", "none") not in rows
+    assert champion_complexity({"genome": {"values": [1.0]}}) is None
+
+
+def test_activation_shares(report):
+    _, rep = report
+    rows = [r for r in _read(rep.path.parent / "tables" / "activations.csv")
+            if r["algo"] == "neat" and r["dict"] == "fd"]
+    share = {r["activation"]: float(r["share"]) for r in rows}
+    # nodes 0, 1, 2 with activations sin, gauss, sin in every one of 10 champions
+    assert share == pytest.approx({"sin": 2 / 3, "gauss": 1 / 3})
+    assert all(r["n_nodes"] == "30" and r["n_champions"] == "10" for r in rows)
+
+
+def test_correction_option_changes_dunn_pvalues(tmp_path):
+    root = make_experiment(tmp_path / "e", seeds=4, algos=("neat", "hyperneat", "sga"),
+                           dicts=("fd",))
+    holm = build_report(root, tmp_path / "holm")
+    bonf = build_report(root, tmp_path / "bonf", correction="bonferroni")
+    h = _read(holm.path.parent / "tables" / "performance_dunn.csv")
+    b = _read(bonf.path.parent / "tables" / "performance_dunn.csv")
+    raw = np.array([float(r["p_raw"]) for r in h])
+    assert np.allclose([float(r["p_adj"]) for r in b], np.minimum(1, 3 * raw))
+    assert all(float(x["p_adj"]) <= float(y["p_adj"]) + 1e-15 for x, y in zip(h, b))
+
+
+def test_malformed_index_is_an_analysis_error(tmp_path):
+    root = make_experiment(tmp_path / "e", seeds=2, algos=("neat",), dicts=("fd",))
+    text = (root / "index.csv").read_text().replace(",done,", ",finished,", 1)
+    (root / "index.csv").write_text(text)
+    with pytest.raises(AnalysisError, match="status 'finished' is not one of"):
+        load_experiment(root)
+    with pytest.raises(AnalysisError, match="--correction must be one of"):
+        build_report(root, correction="sidak")
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    assert main([str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such experiment folder" in err
+    (tmp_path / "e").mkdir()
+    (tmp_path / "e" / "index.csv").write_text("run_id,algo\nx,neat\n")
+    assert main([str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing column 'dict'" in err
+
+
+def test_cli_writes_the_report(tmp_path, capsys):
+    root = make_experiment(tmp_path / "e", seeds=3, algos=("neat", "sga"), dicts=("fd",))
+    assert main([str(root), "--out", str(tmp_path / "r"), "--correction", "bonferroni"]) == 0
+    out = capsys.readouterr().out
+    assert "performance/nf/fd: neat > sga" in out
+    assert (tmp_path / "r" / "report.md").is_file()
+    assert not math.isnan(float(_read(tmp_path / "r" / "tables" /
+                                      "performance_kruskal.csv")[0]["p"]))
