@@ -1,0 +1,807 @@
+"""Voxelyze-style voxel-body engine: every voxel a 6-DOF rigid body, face neighbours joined by
+Euler-Bernoulli beams, integrated by symplectic Euler exactly as the VoxCAD-era Voxelyze that
+produced the paper's numbers (the model is written out in docs/engine-voxel-body.md).
+
+Layout: voxels of pair b are listed compactly in Voxelyze's simulation order (flat canvas index
+x + nx*(y + ny*z) ascending), fields are [B, n_cells] for voxels and [B, n_face_pairs] for
+bonds.
+One step = four kernels: beam forces (one thread per bond, written to the bond), contact forces
+(one thread per voxel over its own partner list), integration (one thread per voxel, gathering
+its at most 6 bonds in a fixed order) and a per-pair pass (failure, max speed, trace sample).
+No float atomics anywhere, so results are bit-identical run to run and independent of the
+other pairs in the batch.
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from . import ENGINES
+from .base import NONFINITE, OK, RUNAWAY, BatchInput, Engine, RawResult, sample_times
+from .voxel_body_setup import (HORIZON, MorphSetup, build_setup, contact_pairs, material_table,
+                               partner_lists)
+from ..materials import MATERIALS
+
+# Voxelyze's numerical constants (PREC_MED build of Vec3D.h / VXS_BondInternal.h)
+SMALL_ANGLE_RAD = 1.732e-2                   # quaternion small-angle threshold
+SMALL_W = math.cos(SMALL_ANGLE_RAD * 0.5)    # back to the small-angle bond form above this w
+SMALLISH_W = math.cos(1.1 * SMALL_ANGLE_RAD * 0.5)  # leave it below this (hysteresis 1.1)
+SA_BEND = 0.05                               # (|dy|+|dz|)/dx switch, x1.1 to leave
+SA_EXT = 1.30                                # dx / l0 switch, x1.1 to leave
+SLTHRESH_ACOS2SQRT = 1.0 - 0.9988 * 0.9988   # acos(w) ~ sqrt(2-2w) below this 1-w^2
+DISCARD_ANGLE_RAD = 1e-7
+COS_PI_DISCARD = math.cos(math.pi - DISCARD_ANGLE_RAD)
+MIN_TEMP_FACT, MAX_TEMP_FACT = 0.1, 3.0      # Voxelyze's hard limits on a voxel's size
+REBUILD_MOVE = (HORIZON - 1.0) / 2.0         # rebuild contact lists after 0.5 L of motion
+N_CONST = 16                                 # per material pair: see _pair_constants
+
+COLLISION_MODES = {"off": 0, "envelope": 1, "contact": 2}
+
+
+def _pair_constants(preset, E, rho, nu, ids) -> np.ndarray:
+    """Beam constants and dashpot coefficients per material pair [256, 256, 16] (Voxelyze's
+    CVX_Bond::UpdateConstants with cubic voxels of edge L; mixed bonds E = 2 E1 E2/(E1+E2))."""
+    L = preset.voxel_size
+    out = np.zeros((256, 256, N_CONST))
+    for m1 in ids:
+        for m2 in ids:
+            E1, E2 = E[m1], E[m2]
+            Eb = 2.0 * E1 * E2 / (E1 + E2)
+            u1, u2 = nu[m1], nu[m2]
+            u = 0.0 if (u1 == 0 and u2 == 0) else 2.0 * u1 * u2 / (u1 + u2)
+            G = Eb / (2.0 * (1.0 + u))
+            A = L * L
+            Ib = L * L * L * L / 12.0
+            J = L * L * (L * L + L * L) / 12.0
+            a1 = Eb * A / L
+            a2 = G * J / L
+            b1 = 12.0 * Eb * Ib / (L * L * L)
+            b2 = 6.0 * Eb * Ib / (L * L)
+            b3 = 2.0 * Eb * Ib / L
+            M1, M2 = rho[m1] * L ** 3, rho[m2] * L ** 3
+            FM1, FM2 = M1 * L / 2.0, M2 * L / 2.0
+            I1, I2 = M1 * L * L / 6.0, M2 * L * L / 6.0
+            out[m1, m2] = [Eb, a1, a2, b1, b2, b3,
+                           2.0 * math.sqrt(a1 * M1), 2.0 * math.sqrt(a1 * M2),
+                           2.0 * math.sqrt(b1 * M1), 2.0 * math.sqrt(b1 * M2),
+                           2.0 * math.sqrt(b2 * FM1), 2.0 * math.sqrt(b2 * FM2),
+                           2.0 * math.sqrt(a2 * I1), 2.0 * math.sqrt(a2 * I2),
+                           2.0 * math.sqrt(b3 * I1), 2.0 * math.sqrt(b3 * I2)]
+    return out
+
+
+def _voxel_constants(preset, E, rho, act, ids) -> np.ndarray:
+    """Per material [256, 8]: mass, 1/mass, inertia, 1/inertia, 2 sqrt(m E L) (slow damping),
+    2 sqrt(I E L^3) (angular slow damping), E, actuated flag."""
+    L = preset.voxel_size
+    out = np.zeros((256, 8))
+    for m in ids:
+        mass = rho[m] * L * L * L
+        inertia = mass * (L * L) / 6.0
+        out[m] = [mass, 1.0 / mass, inertia, 1.0 / inertia,
+                  2.0 * math.sqrt(mass * E[m] * L), 2.0 * math.sqrt(inertia * E[m] * L * L * L),
+                  E[m], act[m]]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# quaternion helpers, (w, x, y, z); products and rotations in Voxelyze's CQuat conventions
+@ti.func
+def qmul(a, b):
+    return ti.Vector([a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                      a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                      a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                      a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]])
+
+
+@ti.func
+def qconj(a):
+    return ti.Vector([a[0], -a[1], -a[2], -a[3]])
+
+
+@ti.func
+def rot_inv(q, f):
+    """Rotate f by the inverse of q (q^-1 f q)."""
+    tw = q[1] * f[0] + q[2] * f[1] + q[3] * f[2]
+    tx = q[0] * f[0] - q[2] * f[2] + q[3] * f[1]
+    ty = q[0] * f[1] + q[1] * f[2] - q[3] * f[0]
+    tz = q[0] * f[2] - q[1] * f[1] + q[2] * f[0]
+    return ti.Vector([tw * q[1] + tx * q[0] + ty * q[3] - tz * q[2],
+                      tw * q[2] - tx * q[3] + ty * q[0] + tz * q[1],
+                      tw * q[3] + tx * q[2] - ty * q[1] + tz * q[0]])
+
+
+@ti.func
+def rot_fwd(q, f):
+    """Rotate f by q (q f q^-1)."""
+    tw = f[0] * q[1] + f[1] * q[2] + f[2] * q[3]
+    tx = f[0] * q[0] - f[1] * q[3] + f[2] * q[2]
+    ty = f[0] * q[3] + f[1] * q[0] - f[2] * q[1]
+    tz = -f[0] * q[2] + f[1] * q[1] + f[2] * q[0]
+    return ti.Vector([q[0] * tx + q[1] * tw + q[2] * tz - q[3] * ty,
+                      q[0] * ty - q[1] * tz + q[2] * tw + q[3] * tx,
+                      q[0] * tz + q[1] * ty - q[2] * tx + q[3] * tw])
+
+
+@ti.func
+def rot_matrix(q):
+    """Matrix of v -> q v conj(q) (the homogeneous form, exact also for a quaternion that is
+    not quite unit, like Voxelyze's small-angle alignment quaternion)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    ww, xx, yy, zz = w * w, x * x, y * y, z * z
+    return ti.Matrix([[ww + xx - yy - zz, 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+                      [2.0 * (x * y + w * z), ww - xx + yy - zz, 2.0 * (y * z - w * x)],
+                      [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), ww - xx - yy + zz]])
+
+
+@ti.func
+def rotvec(q):
+    """Rotation vector of a unit quaternion (Voxelyze: 1-w^2 as the squared axis length and
+    acos(w) ~ sqrt(2-2w) for small angles)."""
+    out = ti.Vector([0.0, 0.0, 0.0])
+    sl = 1.0 - q[0] * q[0]
+    if sl > 0:
+        w = ti.min(q[0], 1.0)
+        if sl < SLTHRESH_ACOS2SQRT:
+            out = ti.Vector([q[1], q[2], q[3]]) * 2.0 * ti.sqrt((2.0 - 2.0 * w) / sl)
+        else:
+            out = ti.Vector([q[1], q[2], q[3]]) * 2.0 * ti.acos(w) / ti.sqrt(sl)
+    return out
+
+
+@ti.func
+def to_pos_x(d):
+    """Quaternion rotating vector d onto +x (Voxelyze's FromAngleToPosX)."""
+    q = ti.Vector([1.0, 0.0, 0.0, 0.0])
+    if not (d[0] == 0 and d[1] == 0 and d[2] == 0):
+        ix = 1.0 / d[0]
+        yx = d[1] * ix
+        zx = d[2] * ix
+        if yx < SMALL_ANGLE_RAD and yx > -SMALL_ANGLE_RAD and zx < SMALL_ANGLE_RAD \
+                and zx > -SMALL_ANGLE_RAD:
+            qy = 0.5 * zx
+            qz = -0.5 * yx
+            q = ti.Vector([1.0 + 0.5 * (-qy * qy - qz * qz), 0.0, qy, qz])
+        else:
+            # rotation by acos(n_x) about n x (1, 0, 0), n = d / |d|, via the half-angle form
+            # q ~ (|d| + d_x, 0, d_z, -d_y), normalised (no trigonometry)
+            ln = ti.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            if d[0] < COS_PI_DISCARD * ln:               # theta > pi - DISCARD_ANGLE_RAD
+                q = ti.Vector([0.0, 0.0, 1.0, 0.0])
+            else:
+                qu = ti.Vector([ln + d[0], 0.0, d[2], -d[1]])
+                q = qu * (1.0 / ti.sqrt(qu[0] * qu[0] + qu[2] * qu[2] + qu[3] * qu[3]))
+    return q
+
+
+@ti.func
+def to_x(axis, v):
+    """World vector -> frame where the bond points along +x (a fixed axis permutation)."""
+    out = v
+    if axis == 1:
+        out = ti.Vector([v[1], -v[0], v[2]])
+    elif axis == 2:
+        out = ti.Vector([v[2], v[1], -v[0]])
+    return out
+
+
+@ti.func
+def q_to_x(axis, q):
+    out = q
+    if axis == 1:
+        out = ti.Vector([q[0], q[2], -q[1], q[3]])
+    elif axis == 2:
+        out = ti.Vector([q[0], q[3], q[2], -q[1]])
+    return out
+
+
+@ti.func
+def to_orig(axis, v):
+    out = v
+    if axis == 1:
+        out = ti.Vector([-v[1], v[0], v[2]])
+    elif axis == 2:
+        out = ti.Vector([-v[2], v[1], v[0]])
+    return out
+
+
+@ti.func
+def is_finite(x):
+    """Exponent bits not all ones (a bit test: fast math may fold x - x == 0 to true)."""
+    out = 1
+    if ti.static(ti.lang.impl.get_runtime().default_fp == ti.f64):
+        bits = ti.bit_cast(ti.cast(x, ti.f64), ti.u64)
+        out = (bits >> ti.u64(52)) & ti.u64(0x7FF) != ti.u64(0x7FF)
+    else:
+        bits = ti.bit_cast(ti.cast(x, ti.f32), ti.u32)
+        out = (bits >> ti.u32(23)) & ti.u32(0xFF) != ti.u32(0xFF)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+@ENGINES.register("voxel_body")
+@ti.data_oriented
+class VoxelBodyEngine(Engine):
+    """Voxelyze's voxel-body model for B pairs of one canvas; fields allocated once."""
+
+    name = "voxel_body"
+
+    def __init__(self, preset, batch_size: int, canvas: tuple[int, int, int]):
+        super().__init__(preset, batch_size, canvas)
+        if preset.self_collision not in COLLISION_MODES:
+            from ..errors import PresetError
+            raise PresetError(f"preset '{preset.name}': self_collision must be one of "
+                              f"{', '.join(COLLISION_MODES)}, got {preset.self_collision!r}")
+        self.real = ti.f64 if preset.precision == "f64" else ti.f32
+        real = self.real
+        B = batch_size
+        nx, ny, nz = canvas
+        NV = nx * ny * nz
+        NB = max((nx - 1) * ny * nz + nx * (ny - 1) * nz + nx * ny * (nz - 1), 1)  # face pairs
+        self.NV, self.NB = NV, NB
+        vec3 = ti.types.vector(3, real)
+        vec4 = ti.types.vector(4, real)
+        # per pair
+        self.nv = ti.field(ti.i32, shape=B)
+        self.nb = ti.field(ti.i32, shape=B)
+        self.status = ti.field(ti.i32, shape=B)
+        self.fail_time = ti.field(real, shape=B)
+        self.maxvel = ti.field(real, shape=B)
+        # per voxel: static data
+        self.mid = ti.field(ti.i32, shape=(B, NV))
+        self.fixed = ti.field(ti.i32, shape=(B, NV))
+        self.phase = ti.Vector.field(2, real, shape=(B, NV))  # cos, sin of 2 pi phi
+        self.few = ti.field(real, shape=(B, NV))          # free-end weight
+        self.pos0 = ti.field(vec3, shape=(B, NV))
+        self.bond_of = ti.Vector.field(6, ti.i32, shape=(B, NV))
+        self.exposed = ti.Vector.field(6, ti.i32, shape=(B, NV))
+        # per voxel: state
+        self.pos = ti.field(vec3, shape=(B, NV))
+        self.mom = ti.field(vec3, shape=(B, NV))           # linear momentum P
+        self.ang = ti.field(vec3, shape=(B, NV))           # angular momentum H
+        self.q = ti.field(vec4, shape=(B, NV))
+        self.s = ti.field(real, shape=(B, NV))             # current edge (scale)
+        self.vel = ti.field(vec3, shape=(B, NV))           # P / m after the last step
+        self.fcol = ti.field(vec3, shape=(B, NV))
+        self.bad = ti.field(ti.i32, shape=(B, NV))
+        self.stat_fric = ti.field(ti.i32, shape=(B, NV))
+        # per bond
+        self.bv = ti.Vector.field(3, ti.i32, shape=(B, NB))  # v1, v2, axis
+        self.small = ti.field(ti.i32, shape=(B, NB))
+        # last local (delta, theta1, theta2) of each bond, for its dashpots
+        self.last = ti.Vector.field(9, real, shape=(B, NB))
+        # world-frame (F1, M1, F2, M2): force and bond moment at voxel 1, then at voxel 2
+        self.fout = ti.Vector.field(12, real, shape=(B, NB))
+        # tables per material
+        self.pconst = ti.Vector.field(N_CONST, real, shape=(256, 256))
+        self.vconst = ti.Vector.field(8, real, shape=256)
+        # contact partner lists (CSR per pair); capacity grows if ever needed
+        self.cstart = ti.field(ti.i32, shape=(B, NV + 1))
+        self.cap = 0
+        self._alloc_contacts(8 * NV if preset.self_collision != "contact" else 24 * NV)
+        self._setups: dict[bytes, MorphSetup] = {}
+        self._initial_lists: dict[bytes, tuple] = {}
+        self._batch_key = None
+        self._table_key = None
+
+    # ---- allocation ---------------------------------------------------------------------
+    def _alloc_contacts(self, cap: int) -> None:
+        self.cap = int(cap)
+        self.cidx = ti.field(ti.i32, shape=(self.batch_size, self.cap))
+
+    # ---- public API -----------------------------------------------------------------------
+    def time_step(self, batch: BatchInput | None = None) -> float:
+        """preset.dt, or Voxelyze's rule dt_fraction / (2 pi sqrt(max k/m)) with k = E_bond L
+        over the registered materials (so that dt never depends on what else is in a batch)."""
+        p = self.preset
+        if p.dt is not None:
+            return float(p.dt)
+        ids = np.array(sorted(i for i in MATERIALS if i != 0))
+        E, rho, _, _ = material_table(p, ids)
+        L = p.voxel_size
+        f2 = 0.0
+        for a in ids:
+            for b in ids:
+                k = 2.0 * E[a] * E[b] / (E[a] + E[b]) * L
+                f2 = max(f2, k / (min(rho[a], rho[b]) * L ** 3))
+        return p.dt_fraction / (2.0 * math.pi * math.sqrt(f2))
+
+    def run(self, batch: BatchInput) -> RawResult:
+        p = self.preset
+        B = batch.batch_size
+        if B != self.batch_size or tuple(batch.canvas) != tuple(self.canvas):
+            from ..errors import SimulationError
+            raise SimulationError(f"engine sized for {self.batch_size} pairs of {self.canvas}, "
+                                  f"got {B} of {batch.canvas}")
+        dt = self.time_step(batch)
+        steps, sample_steps = sample_times(dt, p.total_time, p.sample_interval,
+                                           start=p.settle_time)
+        S = len(sample_steps)
+        sample_of = {n: i for i, n in enumerate(sample_steps)}
+        setups = self._load(batch)
+        mode = COLLISION_MODES[p.self_collision]
+        nvmax = max(s.nv for s in setups)
+        nbmax = max(max(s.nb for s in setups), 1)
+        L = p.voxel_size
+        self._reset(S)
+        acc = np.full(B, np.inf)      # Voxelyze: huge at start, so the list is built at step 1
+        t = 0.0
+        for n in range(1, steps + 1):
+            if mode:
+                if n > 1:
+                    acc += np.abs(self.maxvel.to_numpy() * dt / L)
+                due = acc > REBUILD_MOVE
+                if n > 1:
+                    due &= self.status.to_numpy() == OK     # failed pairs stay frozen
+                if due.any():
+                    self._rebuild(setups, np.flatnonzero(due), mode, first=(n == 1))
+                    acc[due] = 0.0
+            t_prev = t
+            self._bonds(nbmax, 1.0 / dt, 1 if n == 1 else 0)
+            if mode:
+                self._contacts(self.cidx, nvmax, mode)
+            drive = 1 if t_prev >= p.settle_time - 1e-12 * max(1.0, p.settle_time) else 0
+            arg = 2.0 * math.pi * (t_prev - p.settle_time) / p.actuation_period
+            self._integrate(nvmax, dt, math.sin(arg), math.cos(arg), drive, mode)
+            t = t + dt
+            self._pairs(self.trace, nvmax, t, sample_of.get(n, -1))
+        trace = self.trace.to_numpy()
+        status = self.status.to_numpy().astype(np.int64)
+        ft = self.fail_time.to_numpy()
+        ft = np.where(status == OK, np.nan, ft)
+        return RawResult(trace=trace, status=status, fail_time=ft, dt=dt, steps=steps)
+
+    # ---- loading ----------------------------------------------------------------------------
+    def setup_for(self, materials: np.ndarray, fixed: np.ndarray, key: bytes | None = None
+                  ) -> MorphSetup:
+        """The cached numpy setup of one morphology (key: materials and fixed bytes)."""
+        if key is None:
+            key = materials.tobytes() + np.packbits(fixed).tobytes()
+        s = self._setups.get(key)
+        if s is None:
+            s = build_setup(materials, fixed)
+            self._setups[key] = s
+        return s
+
+    def _load(self, batch: BatchInput) -> list[MorphSetup]:
+        p = self.preset
+        B, NV = self.batch_size, self.NV
+        keys = [m.tobytes() + np.packbits(f).tobytes()
+                for m, f in zip(batch.materials, batch.fixed)]
+        setups = [self.setup_for(m, f, k) for m, f, k in zip(batch.materials, batch.fixed, keys)]
+        ids = np.array(sorted({int(i) for i in MATERIALS if i != 0}))
+        tkey = (tuple(ids), tuple((MATERIALS[i].youngs_modulus, MATERIALS[i].density,
+                                   MATERIALS[i].poisson_ratio, MATERIALS[i].actuated)
+                                  for i in ids))
+        if tkey != self._table_key:
+            E, rho, nu, act = material_table(p, ids)
+            self.pconst.from_numpy(_pair_constants(p, E, rho, nu, ids))
+            self.vconst.from_numpy(_voxel_constants(p, E, rho, act, ids))
+            self._table_key = tkey
+        bkey = tuple(keys)
+        if bkey != self._batch_key:
+            nv = np.array([s.nv for s in setups], dtype=np.int32)
+            nb = np.array([s.nb for s in setups], dtype=np.int32)
+            mid = np.zeros((B, NV), dtype=np.int32)
+            fx = np.zeros((B, NV), dtype=np.int32)
+            pos0 = np.zeros((B, NV, 3))
+            bond_of = -np.ones((B, NV, 6), dtype=np.int32)
+            exposed = np.zeros((B, NV, 6), dtype=np.int32)
+            bv = np.zeros((B, self.NB, 3), dtype=np.int32)
+            flat = np.zeros((B, NV), dtype=np.int64)
+            nx, ny, nz = self.canvas
+            for b, s in enumerate(setups):
+                k = s.nv
+                mid[b, :k] = s.mats
+                fx[b, :k] = s.fixed
+                pos0[b, :k] = (s.coords + 0.5) * p.voxel_size
+                bond_of[b, :k] = s.bond_of
+                exposed[b, :k] = s.exposed
+                bv[b, :s.nb] = s.bonds
+                flat[b, :k] = (s.coords[:, 0] * ny + s.coords[:, 1]) * nz + s.coords[:, 2]
+            self.nv.from_numpy(nv)
+            self.nb.from_numpy(nb)
+            self.mid.from_numpy(mid)
+            self.fixed.from_numpy(fx)
+            self.pos0.from_numpy(pos0)
+            self.bond_of.from_numpy(bond_of)
+            self.exposed.from_numpy(exposed)
+            self.bv.from_numpy(bv)
+            self._flat = flat
+            self._nv_np = nv
+            self._batch_key = bkey
+        valid = np.arange(NV)[None, :] < self._nv_np[:, None]
+        ph = np.take_along_axis(batch.phases.reshape(B, -1), self._flat, axis=1)
+        fe = np.take_along_axis(batch.free_end.reshape(B, -1), self._flat, axis=1)
+        ph = np.where(valid, ph, 0.0)
+        self.phase.from_numpy(np.stack([np.cos(2 * np.pi * ph), np.sin(2 * np.pi * ph)], axis=-1))
+        self.few.from_numpy(np.where(valid, fe, 0.0))
+        return setups
+
+    def _rebuild(self, setups, which, mode, first: bool) -> None:
+        """(Re)build the contact lists of pairs `which` from their current state (Voxelyze's
+        CalcL1Bonds). The first build uses the nominal state: cached per morphology and, as
+        whole arrays, per batch; later rebuilds move only the due pairs' rows."""
+        L = self.preset.voxel_size
+        mname = "envelope" if mode == 1 else "contact"
+        if first:
+            key = (self._batch_key, mname, self.cap)
+            if getattr(self, "_first_key", None) != key:
+                lists = []
+                for s in setups:
+                    k = (id(s), mname)
+                    if k not in self._initial_lists:
+                        p0 = (s.coords + 0.5) * L
+                        pr = contact_pairs(s, p0, np.full(s.nv, L), L, mname)
+                        self._initial_lists[k] = partner_lists(pr, s.nv)
+                    lists.append(self._initial_lists[k])
+                need = max(len(o) for _, o in lists)
+                if need > self.cap:
+                    self._alloc_contacts(max(need, 2 * self.cap))
+                cs = np.zeros((self.batch_size, self.NV + 1), dtype=np.int32)
+                ci = np.zeros((self.batch_size, self.cap), dtype=np.int32)
+                for bb, (st, oth) in enumerate(lists):
+                    cs[bb, :len(st)] = st
+                    ci[bb, :len(oth)] = oth
+                self._first_np = (cs, ci)
+                self._first_key = (self._batch_key, mname, self.cap)
+            self.cstart.from_numpy(self._first_np[0])
+            self.cidx.from_numpy(self._first_np[1])
+            return
+        for bb in which:
+            s = setups[bb]
+            pos = np.zeros((s.nv, 3))
+            sc = np.zeros(s.nv)
+            self._get_pair(bb, pos, sc)
+            st, oth = partner_lists(contact_pairs(s, pos, sc, L, mname), s.nv)
+            if len(oth) > self.cap:                       # rare: grow, keeping the others
+                old = self.cidx.to_numpy()
+                self._alloc_contacts(max(len(oth), 2 * self.cap))
+                new = np.zeros((self.batch_size, self.cap), dtype=np.int32)
+                new[:, :old.shape[1]] = old
+                self.cidx.from_numpy(new)
+            self._set_pair(self.cidx, bb, st, oth if len(oth) else np.zeros(1, np.int32),
+                           s.nv, len(oth))
+
+    @ti.kernel
+    def _get_pair(self, b: ti.i32, pos: ti.types.ndarray(), sc: ti.types.ndarray()):
+        for v in range(self.nv[b]):
+            for c in ti.static(range(3)):
+                pos[v, c] = self.pos[b, v][c]
+            sc[v] = self.s[b, v]
+
+    @ti.kernel
+    def _set_pair(self, cidx: ti.template(), b: ti.i32, st: ti.types.ndarray(),
+                  oth: ti.types.ndarray(), nv: ti.i32, n: ti.i32):
+        for v in range(nv + 1):
+            self.cstart[b, v] = st[v]
+        for e in range(n):
+            cidx[b, e] = oth[e]
+
+    def _reset(self, S: int) -> None:
+        self.trace = getattr(self, "trace", None)
+        if self.trace is None or self.trace.shape[1] != S:
+            self.trace = ti.Vector.field(4, self.real, shape=(self.batch_size, max(S, 1)))
+        self._reset_k(self.trace)
+
+    # ---- kernels ---------------------------------------------------------------------------
+    @ti.kernel
+    def _reset_k(self, trace: ti.template()):
+        L = self.preset.voxel_size
+        for b, v in self.pos:
+            self.pos[b, v] = self.pos0[b, v]
+            self.mom[b, v] = ti.Vector([0.0, 0.0, 0.0])
+            self.ang[b, v] = ti.Vector([0.0, 0.0, 0.0])
+            self.vel[b, v] = ti.Vector([0.0, 0.0, 0.0])
+            self.fcol[b, v] = ti.Vector([0.0, 0.0, 0.0])
+            self.q[b, v] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+            self.s[b, v] = L
+            self.bad[b, v] = 0
+            self.stat_fric[b, v] = 0
+        for b, k in self.small:
+            self.small[b, k] = 1
+            self.last[b, k] = ti.Vector.zero(self.real, 9)
+        for b in self.status:
+            self.status[b] = OK
+            self.fail_time[b] = 0.0
+            self.maxvel[b] = 0.0
+        for b, i in trace:
+            trace[b, i] = ti.Vector([ti.math.nan, ti.math.nan, ti.math.nan, ti.math.nan])
+
+    @ti.kernel
+    def _bonds(self, nbmax: ti.i32, dti: float, first: ti.i32):
+        """Beam forces and moments of every bond from the state at the start of the step."""
+        L = self.preset.voxel_size
+        bz = 0.5 * self.preset.bond_damping
+        for b, k in ti.ndrange(self.batch_size, nbmax):
+            if k < self.nb[b] and self.status[b] == OK:
+                v1 = self.bv[b, k][0]
+                v2 = self.bv[b, k][1]
+                ax = self.bv[b, k][2]
+                rel = to_x(ax, self.pos[b, v2] - self.pos[b, v1])
+                q1 = q_to_x(ax, self.q[b, v1])
+                q2 = q_to_x(ax, self.q[b, v2])
+                R1 = rot_matrix(q1)
+                d = R1.transpose() @ rel               # q1^-1 (p2 - p1)
+                qr = qmul(qconj(q1), q2)
+                l0 = (self.s[b, v1] + self.s[b, v2]) * 0.5
+                small = self.small[b, k]
+                changed = 0
+                # bend (|dy| + |dz|) / dx and extension dx / l0 against the switch thresholds;
+                # for dx > 0 compared without dividing (l0 > 0 always)
+                side = ti.abs(d[2]) + ti.abs(d[1])
+                bend_lo = side < SA_BEND * d[0]
+                bend_hi = side > 1.1 * SA_BEND * d[0]
+                if d[0] <= 0:
+                    turn = side / d[0]
+                    bend_lo = turn < SA_BEND
+                    bend_hi = turn > 1.1 * SA_BEND
+                if small == 0 and qr[0] > SMALL_W and bend_lo and d[0] < SA_EXT * l0:
+                    small = 1
+                    changed = 1
+                elif small == 1 and (not (qr[0] > SMALLISH_W) or bend_hi
+                                     or d[0] > 1.1 * SA_EXT * l0):
+                    small = 0
+                    changed = 1
+                th1 = ti.Vector([0.0, 0.0, 0.0])
+                th2 = ti.Vector([0.0, 0.0, 0.0])
+                p2 = ti.Vector([0.0, 0.0, 0.0])
+                qa = ti.Vector([1.0, 0.0, 0.0, 0.0])  # extra alignment of the large-angle form
+                if small == 1:
+                    th2 = rotvec(qr)
+                    p2 = d
+                    p2[0] -= l0
+                else:
+                    qa = to_pos_x(d)
+                    length = ti.sqrt(rel[0] * rel[0] + rel[1] * rel[1] + rel[2] * rel[2])
+                    p2 = ti.Vector([length - l0, 0.0, 0.0])
+                    th1 = rotvec(qa)
+                    th2 = rotvec(qmul(qa, qr))          # (qa conj(q1)) q2
+                m1 = self.mid[b, v1]
+                m2 = self.mid[b, v2]
+                c = self.pconst[m1, m2]
+                stress = c[0] * (p2[0] / L)
+                F1 = ti.Vector([stress * (L * L),
+                                c[3] * p2[1] - c[4] * (th1[2] + th2[2]),
+                                c[3] * p2[2] + c[4] * (th1[1] + th2[1])])
+                F2 = -F1
+                M1 = ti.Vector([c[2] * (th1[0] - th2[0]),
+                                c[4] * p2[2] + c[5] * (2.0 * th1[1] + th2[1]),
+                                -c[4] * p2[1] + c[5] * (2.0 * th1[2] + th2[2])])
+                M2 = ti.Vector([c[2] * (th2[0] - th1[0]),
+                                c[4] * p2[2] + c[5] * (th1[1] + 2.0 * th2[1]),
+                                -c[4] * p2[1] + c[5] * (th1[2] + 2.0 * th2[2])])
+                if changed == 0:
+                    if first == 0:
+                        # dashpots on backward differences of the bond's own local quantities
+                        la = self.last[b, k]
+                        rv = (ti.Vector([la[0], la[1], la[2]]) * -1.0 + p2) * dti
+                        w1 = (ti.Vector([la[3], la[4], la[5]]) * -1.0 + th1) * dti
+                        w2 = (ti.Vector([la[6], la[7], la[8]]) * -1.0 + th2) * dti
+                        F1 += bz * ti.Vector([c[6] * rv[0],
+                                              c[8] * rv[1] - c[10] * (w1[2] + w2[2]),
+                                              c[8] * rv[2] + c[10] * (w1[1] + w2[1])])
+                        if m1 != m2:                  # otherwise F2 = -F1 exactly
+                            F2 += bz * ti.Vector([-c[7] * rv[0],
+                                                  -c[9] * rv[1] + c[11] * (w1[2] + w2[2]),
+                                                  -c[9] * rv[2] - c[11] * (w1[1] + w2[1])])
+                        M1 += 0.5 * bz * ti.Vector([-c[12] * (w2[0] - w1[0]),
+                                                    c[10] * rv[2] + c[14] * (2.0 * w1[1] + w2[1]),
+                                                    -c[10] * rv[1] + c[14] * (2.0 * w1[2] + w2[2])])
+                        M2 += 0.5 * bz * ti.Vector([c[13] * (w2[0] - w1[0]),
+                                                    c[11] * rv[2] + c[15] * (w1[1] + 2.0 * w2[1]),
+                                                    -c[11] * rv[1] + c[15] * (w1[2] + 2.0 * w2[2])])
+                    self.last[b, k] = ti.Vector([p2[0], p2[1], p2[2], th1[0], th1[1], th1[2],
+                                                 th2[0], th2[1], th2[2]])
+                self.small[b, k] = small
+                # back to world axes: undo the alignment, voxel 1's rotation, the permutation
+                if small == 0:
+                    R1 = R1 @ rot_matrix(qa).transpose()
+                f1w = to_orig(ax, R1 @ F1)
+                f2w = -f1w
+                if m1 != m2:
+                    f2w = to_orig(ax, R1 @ F2)
+                m1w = to_orig(ax, R1 @ M1)
+                m2w = to_orig(ax, R1 @ M2)
+                self.fout[b, k] = ti.Vector([f1w[0], f1w[1], f1w[2], m1w[0], m1w[1], m1w[2],
+                                             f2w[0], f2w[1], f2w[2], m2w[0], m2w[1], m2w[2]])
+
+    @ti.kernel
+    def _contacts(self, cidx: ti.template(), nvmax: ti.i32, mode: ti.i32):
+        """Contact force on each voxel from its own partner list (mode 1: Voxelyze's 1.5 L
+        sphere envelope, no damping; mode 2: touching cubes with a normal dashpot)."""
+        zc = self.preset.collision_damping
+        for b, v in ti.ndrange(self.batch_size, nvmax):
+            if v < self.nv[b] and self.status[b] == OK:
+                f = ti.Vector([0.0, 0.0, 0.0])
+                pv = self.pos[b, v]
+                sv = self.s[b, v]
+                mv = self.mid[b, v]
+                for e in range(self.cstart[b, v], self.cstart[b, v + 1]):
+                    u = cidx[b, e]
+                    r = pv - self.pos[b, u]
+                    dist = r.norm()
+                    a1 = self.pconst[mv, self.mid[b, u]][1]
+                    if mode == 1:
+                        over = (sv + self.s[b, u]) * 0.75 - dist
+                        if over > 0:
+                            f += r * (1.0 / dist) * a1 * over
+                    else:
+                        over = (sv + self.s[b, u]) * 0.5 - dist
+                        if over > 0:
+                            n = r * (1.0 / dist)
+                            mi = self.vconst[mv][0]
+                            mj = self.vconst[self.mid[b, u]][0]
+                            mred = mi * mj / (mi + mj)
+                            vn = (self.vel[b, v] - self.vel[b, u]).dot(n)
+                            f += n * (a1 * over - zc * 2.0 * ti.sqrt(a1 * mred) * vn)
+                self.fcol[b, v] = f
+
+    @ti.kernel
+    def _integrate(self, nvmax: ti.i32, dt: float, st: float, ct: float, drive: ti.i32,
+                   mode: ti.i32):
+        """Symplectic Euler per voxel (momentum first), angular damping, then the scale from t
+        before this step's increment (Voxelyze's one-step actuation lag), fixed voxels reset.
+        st, ct: sin and cos of 2 pi t / T; sin(2 pi (t/T + phi)) = st cos(2 pi phi) + ct sin(..)."""
+        L = self.preset.voxel_size
+        zs = self.preset.global_damping
+        g = self.preset.gravity
+        mu = self.preset.viscosity
+        rhof = self.preset.fluid_density
+        cd = self.preset.drag_coefficient
+        floor = 1 if self.preset.floor else 0
+        fh = self.preset.floor_height
+        zc = self.preset.collision_damping
+        ud = self.preset.dynamic_friction
+        us = self.preset.static_friction
+        amp = self.preset.actuation_amplitude
+        lim2 = (self.preset.runaway_limit * L) ** 2
+        for b, v in ti.ndrange(self.batch_size, nvmax):
+            if v < self.nv[b] and self.status[b] == OK:
+                vc = self.vconst[self.mid[b, v]]
+                mass, imass, inert, iinert = vc[0], vc[1], vc[2], vc[3]
+                if self.fixed[b, v] == 1:
+                    self.mom[b, v] = ti.Vector([0.0, 0.0, 0.0])
+                    self.pos[b, v] = self.pos0[b, v]
+                    self.ang[b, v] = ti.Vector([0.0, 0.0, 0.0])
+                    self.q[b, v] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+                else:
+                    vel = self.vel[b, v]
+                    F = -zs * vel * vc[4]                      # slow damping to ground
+                    bo = self.bond_of[b, v]
+                    M = ti.Vector([0.0, 0.0, 0.0])
+                    for dd in ti.static(range(6)):
+                        k = bo[dd]
+                        if k >= 0:
+                            # voxel 1 of the bonds in its + slots, voxel 2 of those in - slots
+                            o = ti.static(0 if dd % 2 == 0 else 6)
+                            F += ti.Vector([self.fout[b, k][o], self.fout[b, k][o + 1],
+                                            self.fout[b, k][o + 2]])
+                            M -= ti.Vector([self.fout[b, k][o + 3], self.fout[b, k][o + 4],
+                                            self.fout[b, k][o + 5]])
+                    if mode != 0:
+                        F += self.fcol[b, v]
+                    F[2] += -mass * g
+                    if mu > 0 or rhof > 0:
+                        F += self._drag(b, v, vel, mu, rhof, cd)
+                    if floor == 1:
+                        F = self._floor(b, v, F, vel, dt, fh, zc, ud, us, vc)
+                    P = self.mom[b, v] + F * dt
+                    self.mom[b, v] = P
+                    self.pos[b, v] = self.pos[b, v] + P * (dt * imass)
+                    H = self.ang[b, v] + M * dt
+                    H *= 1.0 - 10.0 * zs * iinert * vc[5] * dt
+                    self.ang[b, v] = H
+                    w = H * iinert
+                    qq = self.q[b, v]
+                    spin = 0.5 * qmul(ti.Vector([0.0, w[0], w[1], w[2]]), qq)
+                    qq += spin * dt
+                    ln = ti.sqrt(qq[1] * qq[1] + qq[2] * qq[2] + qq[3] * qq[3] + qq[0] * qq[0])
+                    if ln != 0:
+                        qq *= 1.0 / ln
+                    if qq[0] >= 1.0:
+                        qq = ti.Vector([1.0, 0.0, 0.0, 0.0])
+                    self.q[b, v] = qq
+                # size from the drive at t before this step's increment
+                last = self.s[b, v]
+                cur = L
+                if vc[7] > 0 and drive == 1:
+                    cp = self.phase[b, v]
+                    cur = amp * (st * cp[0] + ct * cp[1]) * L + L
+                if cur < last and cur < MIN_TEMP_FACT * L:
+                    cur = last
+                if cur > last and cur > MAX_TEMP_FACT * L:
+                    cur = last
+                self.s[b, v] = cur
+                self.vel[b, v] = self.mom[b, v] * imass
+                x = self.pos[b, v]
+                fin = is_finite(x.sum() + self.mom[b, v].sum() + self.ang[b, v].sum()
+                                + self.q[b, v].sum() + cur)
+                bad = 0
+                if not fin:
+                    bad = NONFINITE
+                elif (x - self.pos0[b, v]).norm_sqr() > lim2:
+                    bad = RUNAWAY
+                self.bad[b, v] = bad
+
+    @ti.func
+    def _drag(self, b, v, vel, mu, rhof, cd):
+        """Fluid drag: on each exposed face moving into the fluid, 0.5 rho Cd s^2 v_n^2 along
+        its normal, plus a viscous 3 pi mu s v share (exposed faces / 6) per voxel."""
+        f = ti.Vector([0.0, 0.0, 0.0])
+        s = self.s[b, v]
+        ex = self.exposed[b, v]
+        nex = 0
+        qq = self.q[b, v]
+        for dd in ti.static(range(6)):
+            if ex[dd] == 1:
+                nex += 1
+                nl = ti.Vector([0.0, 0.0, 0.0])
+                nl[dd // 2] = 1.0 if dd % 2 == 0 else -1.0
+                n = rot_fwd(qq, nl)
+                vn = vel.dot(n)
+                if vn > 0:
+                    f -= 0.5 * rhof * cd * s * s * vn * vn * n
+        f -= 3.0 * math.pi * mu * s * vel * (nex / 6.0)
+        return f
+
+    @ti.func
+    def _floor(self, b, v, F, vel, dt, fh, zc, ud, us, vc):
+        """Penalty floor at z = fh with Voxelyze's friction rule (static when stopped and the
+        lateral force is below mu_s N; dynamic friction opposed to sliding otherwise)."""
+        pen = 0.5 * self.s[b, v] - (self.pos[b, v][2] - fh)
+        stat = 0
+        if pen > 0:
+            k = vc[6] * self.preset.voxel_size
+            N = k * pen
+            ff = ti.Vector([0.0, 0.0, N - zc * vc[4] * vel[2]])
+            sv = ti.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
+            sf = ti.sqrt(F[0] * F[0] + F[1] * F[1])
+            dfr = ud * N
+            if vel[0] == 0 and vel[1] == 0:
+                if sf < us * N:
+                    stat = 1
+            else:
+                if dfr * dt < vc[0] * sv:
+                    ang = ti.atan2(vel[1], vel[0])
+                    ff[0] -= ti.cos(ang) * dfr
+                    ff[1] -= ti.sin(ang) * dfr
+                else:
+                    stat = 1
+                    P = self.mom[b, v]
+                    self.mom[b, v] = ti.Vector([0.0, 0.0, P[2]])
+            F += ff
+        if stat == 1:
+            F[0] = 0.0
+            F[1] = 0.0
+        self.stat_fric[b, v] = stat
+        return F
+
+    @ti.kernel
+    def _pairs(self, trace: ti.template(), nvmax: ti.i32, t: float, sample: ti.i32):
+        """Per pair, serially over its voxels: failure status, max speed, free-end sample."""
+        for b in range(self.batch_size):
+            if self.status[b] == OK:
+                code = 0
+                vmax2 = 0.0
+                acc = ti.Vector([0.0, 0.0, 0.0])
+                wsum = 0.0
+                for v in range(self.nv[b]):
+                    bd = self.bad[b, v]
+                    if bd == NONFINITE:
+                        code = NONFINITE
+                    elif bd == RUNAWAY and code == 0:
+                        code = RUNAWAY
+                    vmax2 = ti.max(vmax2, self.vel[b, v].norm_sqr())
+                    w = self.few[b, v]
+                    if w != 0:
+                        acc += w * self.pos[b, v]
+                        wsum += w
+                if code != 0:
+                    self.status[b] = code
+                    self.fail_time[b] = ti.cast(t, self.real)
+                else:
+                    self.maxvel[b] = ti.sqrt(vmax2)
+                    if sample >= 0:
+                        c = acc / wsum
+                        trace[b, sample] = ti.cast(ti.Vector([t, c[0], c[1], c[2]]), self.real)
