@@ -10,4 +10,6 @@ ACTIVATIONS = Registry("activation function", "evolution.activations",
                        builtin_modules=["evolution.activations"])
 DICTIONARIES = Registry("activation dictionary", "evolution.dictionaries",
                         builtin_modules=["evolution.activations"])
-EXECUTORS = Registry("executor", "evolution.executors", builtin_modules=["evolution.executors"])
+EXECUTORS = Registry("executor", "evolution.executors",
+                     builtin_modules=["evolution.executors", "evolution.executor_processes",
+                                      "evolution.executor_dask"])

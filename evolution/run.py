@@ -192,7 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run folder; default runs/<algo>-<dict>-<sams>-s<seed>-<timestamp>")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     p.add_argument("--arch", help="Taichi backend: cpu (default), cuda, vulkan, metal, gpu")
-    p.add_argument("--threads", type=int, metavar="N", help="CPU threads of the Taichi runtime")
+    p.add_argument("--threads", type=int, metavar="N",
+                   help="CPU threads of the Taichi runtime (of each worker, with processes/dask)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or messages")
     return p
 
