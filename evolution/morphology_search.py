@@ -150,15 +150,34 @@ def search(config: AFPOConfig, progress=None) -> AFPO:
     return opt
 
 
-def groups(opt: AFPO, config: AFPOConfig, n: int = 9):
-    """The n fittest and the n worst viable (simulated fine, some active voxel) morphologies."""
+def _distinct(members: list[Individual], n: int, min_distance: int) -> list[Individual]:
+    """Greedy pick, in the given order, of up to n members that differ pairwise in at least
+    `min_distance` core voxels (so a group is not nine copies of one lineage)."""
+    out: list[Individual] = []
+    for ind in members:
+        if all(int((ind.core != o.core).sum()) >= min_distance for o in out):
+            out.append(ind)
+            if len(out) == n:
+                break
+    return out
+
+
+def groups(opt: AFPO, config: AFPOConfig, n: int = 9, min_distance: int = 10):
+    """The n fittest and the n worst viable (simulated fine, some active voxel) morphologies of
+    the final population, pairwise at least `min_distance` core voxels apart where possible."""
     viable = [i for i in opt.population if np.isfinite(i.fitness)
               and core_to_morphology(i.core, config.canvas).n_active > 0]
     viable.sort(key=lambda i: (-i.fitness, i.uid))
     if len(viable) < 2 * n:
         raise SoftbotError(f"only {len(viable)} viable morphologies; need {2 * n} "
                            f"(raise pop_size)")
-    return viable[:n], viable[-n:][::-1]
+    for d in range(min_distance, -1, -1):
+        best = _distinct(viable, n, d)
+        chosen = {i.uid for i in best}
+        worst = _distinct([i for i in viable[::-1] if i.uid not in chosen], n, d)
+        if len(best) == n and len(worst) == n:
+            return best, worst
+    raise AssertionError("unreachable: distance 0 always fills both groups")
 
 
 def write_groups(opt: AFPO, config: AFPOConfig, out: Path, command: str) -> dict:
@@ -175,7 +194,7 @@ def write_groups(opt: AFPO, config: AFPOConfig, out: Path, command: str) -> dict
         for k, ind in enumerate(members, 1):
             m = core_to_morphology(ind.core, config.canvas, name=f"{label}_{k}")
             layers_json.write(m, d / f"{label}_{k}.json")
-            save_morphology_png(m, d / f"{label}_{k}.png",
+            save_morphology_png(m, d / f"{label}_{k}.png", passive_alpha=0.06,
                                 title=f"{label}_{k}: {config.metric} {ind.fitness * 1e3:.3f} mm, "
                                       f"{m.n_voxels} voxels, {m.n_active} active")
             rows.append({"name": m.name, "fitness_m": ind.fitness, "age": ind.age,

@@ -41,10 +41,11 @@ def draw_morphology(m: Morphology, ax=None, phases: np.ndarray | None = None, ti
     return ax
 
 
-def save_morphology_png(m: Morphology, path, phases=None, title=None) -> None:
+def save_morphology_png(m: Morphology, path, phases=None, title=None,
+                        passive_alpha: float | None = None) -> None:
     fig = plt.figure(figsize=(6, 3.2))
     ax = fig.add_subplot(projection="3d")
-    draw_morphology(m, ax=ax, phases=phases, title=title)
+    draw_morphology(m, ax=ax, phases=phases, title=title, passive_alpha=passive_alpha)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
