@@ -1,0 +1,235 @@
+"""Numpy set-up of the corner-node spring lattice of one voxel morphology (no Taichi here).
+
+Nodes sit at voxel corners, node (i, j, k) at L * (i, j, k), flat index
+n = (i * (ny + 1) + j) * (nz + 1) + k. Every filled voxel adds springs along its 12 edges and
+12 face diagonals (optionally its 4 body diagonals); springs shared by neighbouring voxels add
+their stiffness. Each voxel's mass (and its share of the ground dashpot) is split equally over
+its 8 corners. See docs/engine-mass-spring.md for the calibration to Young's modulus.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..materials import material
+
+# Spring directions stored at their lower node: 3 edges, 6 face diagonals, 4 body diagonals.
+EDGE_DIRS = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
+FACE_DIRS = [(1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1)]
+BODY_DIRS = [(1, 1, 1), (1, 1, -1), (1, -1, 1), (1, -1, -1)]
+CORNERS = np.array(list(itertools.product((0, 1), repeat=3)))  # local corner offsets of a voxel
+
+
+def spring_constants(E, L, body_diagonals: bool = False):
+    """Per-voxel spring stiffness (k_edge, k_face, k_body) in N/m, so that the full lattice has
+    Young's modulus E: summed bonds K_e = 4 k_e, K_f = 2 k_f, K_b = k_b obey K_e = K_f + 8 K_b / 3
+    (isotropy) and E = 2.5 (K_f + 4 K_b / 3) / L; Poisson's ratio is then 1/4."""
+    E = np.asarray(E, dtype=np.float64)
+    if body_diagonals:
+        # choice: K_b = 3 K_f / 8, so K_e = 2 K_f and a voxel's 24 edge and face springs are equal
+        kf_sum = E * L / 3.75
+        return kf_sum / 2, kf_sum / 2, 3 * kf_sum / 8
+    k_sum = 0.4 * E * L  # K_e = K_f = K, E = 2.5 K / L
+    return k_sum / 4, k_sum / 2, np.zeros_like(E)
+
+
+def max_spring_stiffness(E_max: float, L: float, body_diagonals: bool = False) -> float:
+    """The stiffest spring voxels of modulus E_max can build: an edge shared by 4 voxels."""
+    ke, kf, kb = spring_constants(E_max, L, body_diagonals)
+    return float(max(4 * ke, 2 * kf, kb))
+
+
+def _voxel_springs(body_diagonals: bool):
+    """Local (corner a, direction d) of a voxel's springs, d in the stored (positive) half.
+
+    Returns a list of (corner offset [3], direction index, kind) with kind 0 edge, 1 face, 2 body.
+    """
+    dirs = EDGE_DIRS + FACE_DIRS + (BODY_DIRS if body_diagonals else [])
+    kinds = [0] * 3 + [1] * 6 + [2] * (4 if body_diagonals else 0)
+    out = []
+    for a, b in itertools.combinations(range(8), 2):
+        d = tuple(int(v) for v in CORNERS[b] - CORNERS[a])
+        start = CORNERS[a]
+        if d not in dirs:
+            d = tuple(-v for v in d)
+            start = CORNERS[b]
+            if d not in dirs:
+                continue
+        di = dirs.index(d)
+        out.append((start, di, kinds[di]))
+    return out, dirs
+
+
+@dataclass
+class Lattice:
+    """Arrays of one morphology's lattice, nodes over the whole canvas (massless outside it)."""
+    x0: np.ndarray          # [N, 3] rest positions, m
+    mass: np.ndarray        # [N] kg (0: no voxel touches this node)
+    fixed: np.ndarray       # [N] bool, clamped nodes (corners of fixed voxels)
+    ground_c: np.ndarray    # [N] N s/m, dashpot to ground (global damping)
+    area_pos: np.ndarray    # [N, 3] exposed face area with outward normal +x, +y, +z, m^2
+    area_neg: np.ndarray    # [N, 3] exposed face area with outward normal -x, -y, -z, m^2
+    weight: np.ndarray      # [N] trace weight (free_end weights of voxels, / 8 per corner)
+    springs: np.ndarray     # [S, 2] int32 node pairs (i < j in storage order)
+    k: np.ndarray           # [S] stiffness N/m
+    c: np.ndarray           # [S] dashpot N s/m
+    l0: np.ndarray          # [S] nominal rest length, m
+    act_sin: np.ndarray     # [S] rest factor of sin(w t'): sum k_v a cos(2 pi phi) / k
+    act_cos: np.ndarray     # [S] rest factor of cos(w t'): sum k_v a sin(2 pi phi) / k
+    k_node_max: float       # largest spring stiffness
+    n_voxels: int
+
+
+def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
+                  free_end: np.ndarray, preset, body_diagonals: bool = False) -> Lattice:
+    """The lattice of one (morphology, phases) pair under `preset` (vectorised over voxels)."""
+    nx, ny, nz = materials.shape
+    L = preset.voxel_size
+    shape_n = (nx + 1, ny + 1, nz + 1)
+    N = int(np.prod(shape_n))
+    filled = materials != 0
+    vox = np.argwhere(filled)                                   # [V, 3]
+    mids = materials[filled]
+    # per-voxel material values (material table overrides, else the preset's)
+    E_of, rho_of = {}, {}
+    for mid in np.unique(mids):
+        m = material(int(mid))
+        E_of[int(mid)] = m.youngs_modulus if m.youngs_modulus is not None else preset.youngs_modulus
+        rho_of[int(mid)] = m.density if m.density is not None else preset.density
+    E_v = np.array([E_of[int(m)] for m in mids]) if len(mids) else np.zeros(0)
+    rho_v = np.array([rho_of[int(m)] for m in mids]) if len(mids) else np.zeros(0)
+    m_v = rho_v * L ** 3
+    active_v = np.array([material(int(m)).actuated for m in mids], dtype=bool)
+    phi_v = phases[filled]
+    amp = preset.actuation_amplitude
+
+    def nid(ijk):  # flat node index of integer node coordinates [..., 3]
+        return (ijk[..., 0] * shape_n[1] + ijk[..., 1]) * shape_n[2] + ijk[..., 2]
+
+    corner_ids = nid(vox[:, None, :] + CORNERS[None, :, :])    # [V, 8]
+    mass = np.zeros(N)
+    np.add.at(mass, corner_ids.ravel(), np.repeat(m_v / 8, 8))
+    fixed_n = np.zeros(N, dtype=bool)
+    fixed_n[corner_ids[fixed[filled]].ravel()] = True
+    # ground dashpot: each voxel's 2 zeta sqrt(m E L) (Voxelyze's global damping) over its corners
+    c_v = 2 * preset.global_damping * np.sqrt(m_v * E_v * L)
+    ground_c = np.zeros(N)
+    np.add.at(ground_c, corner_ids.ravel(), np.repeat(c_v / 8, 8))
+    w = np.zeros(N)
+    np.add.at(w, corner_ids.ravel(), np.repeat(free_end[filled] / 8, 8))
+
+    # exposed faces: a face whose neighbour voxel is empty or off the canvas
+    pad = np.pad(filled, 1)
+    area_pos = np.zeros((N, 3))
+    area_neg = np.zeros((N, 3))
+    for axis in range(3):
+        for sign, area in ((1, area_pos), (-1, area_neg)):
+            off = np.zeros(3, dtype=int)
+            off[axis] = sign
+            nb = pad[tuple(vox[:, a] + 1 + off[a] for a in range(3))]
+            ex = vox[~nb]
+            # the face's 4 corners: corners with local coordinate along axis = 1 (+) or 0 (-)
+            sel = CORNERS[CORNERS[:, axis] == (1 if sign > 0 else 0)]
+            ids = nid(ex[:, None, :] + sel[None, :, :]).ravel()
+            np.add.at(area[:, axis], ids, L * L / 4)
+
+    # springs: per-voxel contributions accumulated on (lower node, direction)
+    local, dirs = _voxel_springs(body_diagonals)
+    ke, kf, kb = spring_constants(E_v, L, body_diagonals)
+    kvals = [ke, kf, kb]
+    D = len(dirs)
+    K = np.zeros((N, D))
+    KS = np.zeros((N, D))   # sum k_v a cos(2 pi phi) over active contributors
+    KC = np.zeros((N, D))   # sum k_v a sin(2 pi phi)
+    cphi = np.where(active_v, amp * np.cos(2 * np.pi * phi_v), 0.0)
+    sphi = np.where(active_v, amp * np.sin(2 * np.pi * phi_v), 0.0)
+    for start, di, kind in local:
+        ids = nid(vox + start)
+        kv = kvals[kind]
+        np.add.at(K[:, di], ids, kv)
+        np.add.at(KS[:, di], ids, kv * cphi)
+        np.add.at(KC[:, di], ids, kv * sphi)
+    node_i, dir_i = np.nonzero(K > 0)          # sorted by node, then direction
+    dvec = np.array(dirs)[dir_i]
+    ijk = np.stack(np.unravel_index(node_i, shape_n), axis=1)
+    node_j = nid(ijk + dvec)
+    k = K[node_i, dir_i]
+    # springs between two clamped nodes never move anything: leave them out
+    keep = ~(fixed_n[node_i] & fixed_n[node_j])
+    node_i, node_j, dir_i, dvec, k = node_i[keep], node_j[keep], dir_i[keep], dvec[keep], k[keep]
+    act_sin = KS[node_i, dir_i] / k
+    act_cos = KC[node_i, dir_i] / k
+    l0 = L * np.sqrt((dvec ** 2).sum(axis=1))
+    # bond dashpot: ratio bond_damping of the critical damping of the spring's two nodes
+    mu = mass[node_i] * mass[node_j] / (mass[node_i] + mass[node_j])
+    c = 2 * preset.bond_damping * np.sqrt(mu * k)
+    x0 = L * np.stack(np.unravel_index(np.arange(N), shape_n), axis=1).astype(np.float64)
+    return Lattice(x0=x0, mass=mass, fixed=fixed_n, ground_c=ground_c, area_pos=area_pos,
+                   area_neg=area_neg, weight=w,
+                   springs=np.stack([node_i, node_j], axis=1).astype(np.int32), k=k, c=c, l0=l0,
+                   act_sin=act_sin, act_cos=act_cos,
+                   k_node_max=float(K.max()) if K.size else 0.0, n_voxels=int(len(vox)))
+
+
+def stable_dt(preset, materials_present, body_diagonals: bool = False) -> float:
+    """dt_fraction / (2 pi sqrt(k_max / m_min)): the stiffest spring the batch's materials can
+    build (an edge shared by 4 voxels) against the lightest node (a lone voxel corner, m / 8)."""
+    if preset.dt is not None:
+        return float(preset.dt)
+    Es, rhos = [], []
+    for mid in materials_present:
+        m = material(int(mid))
+        Es.append(m.youngs_modulus if m.youngs_modulus is not None else preset.youngs_modulus)
+        rhos.append(m.density if m.density is not None else preset.density)
+    L = preset.voxel_size
+    k_max = max_spring_stiffness(max(Es), L, body_diagonals)
+    m_min = min(rhos) * L ** 3 / 8
+    return preset.dt_fraction / (2 * math.pi * math.sqrt(k_max / m_min))
+
+
+def surface_voxels(filled: np.ndarray) -> np.ndarray:
+    """[U, 3] voxels with fewer than 6 filled face neighbours (Voxelyze's collision candidates)."""
+    pad = np.pad(filled, 1)
+    nb = sum(np.roll(pad, s, axis=a) for a in range(3) for s in (1, -1))[1:-1, 1:-1, 1:-1]
+    return np.argwhere(filled & (nb < 6))
+
+
+def contact_candidates(filled: np.ndarray, mode: str, radius: float = 2.5):
+    """Surface voxels and the pairs (indices into them) that may collide: rest centre distance
+    below `radius` voxel edges and, for "envelope", more than 3 face-bond hops apart (Voxelyze),
+    for "contact", sharing no corner node (those are already joined by springs)."""
+    from scipy import sparse
+    from scipy.spatial import cKDTree
+
+    surf = surface_voxels(filled)
+    if len(surf) < 2:
+        return surf, np.zeros((0, 2), dtype=np.int32)
+    pairs = cKDTree(surf.astype(float)).query_pairs(radius - 1e-9, output_type="ndarray")
+    if len(pairs) == 0:
+        return surf, np.zeros((0, 2), dtype=np.int32)
+    if mode == "contact":
+        keep = np.abs(surf[pairs[:, 0]] - surf[pairs[:, 1]]).max(axis=1) >= 2
+    else:
+        vox = np.argwhere(filled)
+        index = -np.ones(filled.shape, dtype=np.int64)
+        index[tuple(vox.T)] = np.arange(len(vox))
+        rows, cols = [], []
+        for a in range(3):
+            off = np.zeros(3, dtype=int)
+            off[a] = 1
+            nbr = vox + off
+            ok = nbr[:, a] < filled.shape[a]
+            ok[ok] = filled[tuple(nbr[ok].T)]
+            rows.append(index[tuple(vox[ok].T)])
+            cols.append(index[tuple(nbr[ok].T)])
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        adj = sparse.coo_matrix((np.ones(len(r)), (r, c)), shape=(len(vox),) * 2).tocsr()
+        step = adj + adj.T + sparse.identity(len(vox), format="csr")
+        near = step @ step @ step                       # within 3 hops
+        su = index[tuple(surf.T)]
+        near = near[su][:, su].tocsr()
+        keep = np.asarray(near[pairs[:, 0], pairs[:, 1]]).ravel() == 0
+    return surf, pairs[keep].astype(np.int32)

@@ -1,0 +1,444 @@
+"""Corner-node mass-spring lattice engine (`mass_spring`), the engine of the `physical` preset.
+
+Nodes at voxel corners carry the voxels' mass; springs along voxel edges and face diagonals
+(optionally body diagonals) are calibrated to the material's Young's modulus (lattice Poisson
+ratio 1/4). Explicit symplectic Euler. Physics, calibration and speed: docs/engine-mass-spring.md.
+
+Parallel layout (CPU): one pair of the batch per task, its steps run serially inside the kernel
+(the time loop is inside the parallel loop over pairs), so each spring is evaluated once and
+scattered to both nodes without atomics and in a fixed order: results are bit-identical for
+identical inputs and independent of the rest of the batch.
+"""
+import math
+
+import numpy as np
+import taichi as ti
+
+from ..errors import SimulationError
+from . import ENGINES
+from .base import NONFINITE, OK, RUNAWAY, BatchInput, Engine, RawResult, sample_times
+from .lattice import BODY_DIRS, EDGE_DIRS, FACE_DIRS, build_lattice, contact_candidates, stable_dt
+
+# per-node parameters (rates per unit mass; see _pack): 1/m, ground + linear drag rate,
+# quadratic drag for +x,+y,+z and -x,-y,-z facing area, floor stiffness and dashpot rates
+NP_INV_M, NP_GAMMA, NP_QPOS, NP_QNEG, NP_KC, NP_CC = 0, 1, 2, 5, 8, 9
+N_NODE_PARAMS = 10
+COLLISION_RADIUS = 2.5   # voxel edges: rest centre distance of the listed collision candidates
+
+
+@ENGINES.register("mass_spring")
+@ti.data_oriented
+class MassSpringEngine(Engine):
+    """B lattices of one canvas in one set of Taichi fields, sized for the full canvas."""
+
+    name = "mass_spring"
+
+    def __init__(self, preset, batch_size: int, canvas, body_diagonals: bool = False):
+        super().__init__(preset, batch_size, canvas)
+        if preset.self_collision not in ("off", "contact", "envelope"):
+            raise SimulationError(f"engine mass_spring: unknown self_collision "
+                                  f"'{preset.self_collision}'; known: off, contact, envelope")
+        self.body_diagonals = body_diagonals
+        nx, ny, nz = canvas
+        self.N = (nx + 1) * (ny + 1) * (nz + 1)
+        n_dirs = len(EDGE_DIRS) + len(FACE_DIRS) + (len(BODY_DIRS) if body_diagonals else 0)
+        self.S = self.N * n_dirs                       # upper bound of springs per pair
+        B, N, S = batch_size, self.N, self.S
+        self.x = ti.Vector.field(3, float, shape=(B, N))
+        self.v = ti.Vector.field(3, float, shape=(B, N))
+        self.f = ti.Vector.field(3, float, shape=(B, N))
+        self.x0 = ti.Vector.field(3, float, shape=(B, N))
+        self.nodep = ti.Vector.field(N_NODE_PARAMS, float, shape=(B, N))
+        self.mass = ti.field(float, shape=(B, N))
+        self.weight = ti.field(float, shape=(B, N))
+        # springs sorted by their lower node i (always i < j): node i owns springs
+        # first[b, i] .. first[b, i + 1] - 1, spring s joins i to other[b, s]
+        self.first = ti.field(ti.i32, shape=(B, N + 1))
+        self.other = ti.field(ti.i32, shape=(B, S))
+        # spring parameters: k, c, l0, l0 * act_sin, l0 * act_cos
+        self.sp = ti.Vector.field(5, float, shape=(B, S))
+        self.status = ti.field(ti.i32, shape=B)
+        self.fail_step = ti.field(ti.i32, shape=B)
+        self.trace_now = ti.Vector.field(3, float, shape=B)
+        self.energies = ti.Vector.field(3, float, shape=B)   # kinetic, elastic, gravity
+        # self-collision: surface voxels (lowest corner node, drive coefficients a cos, a sin of
+        # 2 pi phi) and candidate pairs of them, listed at rest (see contact_candidates)
+        self._collide = preset.self_collision != "off"
+        nvox = nx * ny * nz
+        U = nvox if self._collide else 1
+        r = int(np.ceil(COLLISION_RADIUS))
+        offs = np.stack(np.meshgrid(*[np.arange(-r, r + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        per_voxel = int(((offs ** 2).sum(1) < COLLISION_RADIUS ** 2).sum() - 1) // 2
+        C = nvox * per_voxel if self._collide else 1
+        self.sv_node = ti.field(ti.i32, shape=(B, U))
+        self.sv_act = ti.Vector.field(2, float, shape=(B, U))
+        self.cand = ti.Vector.field(2, ti.i32, shape=(B, C))
+        self.n_surf = ti.field(ti.i32, shape=B)
+        self.n_cand = ti.field(ti.i32, shape=B)
+        self.cen = ti.Vector.field(3, float, shape=(B, U))
+        self.cvel = ti.Vector.field(3, float, shape=(B, U))
+        self.csc = ti.field(float, shape=(B, U))
+        self._corner_offsets = [a * (ny + 1) * (nz + 1) + c * (nz + 1) + d
+                                for a in (0, 1) for c in (0, 1) for d in (0, 1)]
+        p = preset
+        self._envelope = p.self_collision == "envelope"
+        self._c_reach = (0.75 if self._envelope else 0.5) * p.voxel_size  # times (s_i + s_j)
+        self._c_k = p.youngs_modulus * p.voxel_size                      # N/m, Voxelyze's E L
+        # contact dashpot: ratio collision_damping of critical for two voxels (reduced mass m/2)
+        self._c_damp = 2 * p.collision_damping * math.sqrt(0.5 * p.voxel_mass * self._c_k)
+        # compile-time switches of the step kernel
+        self._floor = bool(p.floor)
+        self._quad_drag = p.fluid_density > 0 and p.drag_coefficient > 0
+        self.dt = None
+        self.n_done = 0
+
+    # -- set-up ------------------------------------------------------------------------------
+    def time_step(self, batch: BatchInput) -> float:
+        present = np.unique(batch.materials)
+        return stable_dt(self.preset, present[present != 0], self.body_diagonals)
+
+    def _pack(self, batch: BatchInput):
+        """Build every pair's lattice in numpy and upload it (fields keep their shapes)."""
+        p = self.preset
+        B, N, S = self.batch_size, self.N, self.S
+        if batch.batch_size != B or tuple(batch.canvas) != tuple(self.canvas):
+            raise SimulationError(f"engine sized for {B} pairs of {self.canvas}, got "
+                                  f"{batch.batch_size} of {batch.canvas}")
+        lats = [build_lattice(batch.materials[b], batch.fixed[b], batch.phases[b],
+                              batch.free_end[b], p, self.body_diagonals) for b in range(B)]
+        nodep = np.zeros((B, N, N_NODE_PARAMS))
+        first = np.zeros((B, N + 1), dtype=np.int32)
+        other = np.zeros((B, S), dtype=np.int32)
+        sp = np.zeros((B, S, 5))
+        x0 = np.zeros((B, N, 3))
+        mass = np.zeros((B, N))
+        weight = np.zeros((B, N))
+        L = p.voxel_size
+        for b, lat in enumerate(lats):
+            m = lat.mass
+            movable = (m > 0) & ~lat.fixed
+            inv_m = np.where(movable, 1.0 / np.where(m > 0, m, 1.0), 0.0)
+            # linear (Stokes-like) drag: 3 mu / L per unit exposed area (a sphere of
+            # diameter L, 3 pi mu L, spread over its area pi L^2), plus the ground dashpot
+            area = lat.area_pos.sum(1) + lat.area_neg.sum(1)
+            nodep[b, :, NP_INV_M] = inv_m
+            nodep[b, :, NP_GAMMA] = (lat.ground_c + 3 * p.viscosity / L * area) * inv_m
+            # quadratic form drag 0.5 rho_f C_d A v^2 on faces moving along their outward normal
+            q = 0.5 * p.fluid_density * p.drag_coefficient
+            nodep[b, :, NP_QPOS:NP_QPOS + 3] = q * lat.area_pos * inv_m[:, None]
+            nodep[b, :, NP_QNEG:NP_QNEG + 3] = q * lat.area_neg * inv_m[:, None]
+            # floor penalty: stiffness E L per voxel split over its corners like the mass
+            # (rate k/m = E / (rho L^2), preset E and density), dashpot ratio collision_damping
+            kc_rate = p.youngs_modulus / (p.density * L * L)
+            nodep[b, :, NP_KC] = np.where(movable, kc_rate, 0.0)
+            cc_rate = 2 * p.collision_damping * math.sqrt(kc_rate)
+            nodep[b, :, NP_CC] = np.where(movable, cc_rate, 0.0)
+            n = len(lat.k)
+            first[b, 1:] = np.cumsum(np.bincount(lat.springs[:, 0], minlength=N))
+            other[b, :n] = lat.springs[:, 1]
+            sp[b, :n, 0] = lat.k
+            sp[b, :n, 1] = lat.c
+            sp[b, :n, 2] = lat.l0
+            sp[b, :n, 3] = lat.l0 * lat.act_sin
+            sp[b, :n, 4] = lat.l0 * lat.act_cos
+            x0[b] = lat.x0
+            mass[b] = m
+            weight[b] = lat.weight
+        if self._collide:
+            self._pack_collisions(batch)
+        fp = np.float32 if self.preset.precision == "f32" else np.float64
+        self.nodep.from_numpy(nodep.astype(fp))
+        self.first.from_numpy(first)
+        self.other.from_numpy(other)
+        self.sp.from_numpy(sp.astype(fp))
+        self.x0.from_numpy(x0.astype(fp))
+        self.x.from_numpy(x0.astype(fp))
+        self.mass.from_numpy(mass.astype(fp))
+        self.weight.from_numpy(weight.astype(fp))
+        self._reset()
+
+    def _pack_collisions(self, batch: BatchInput):
+        """Surface voxels and candidate pairs of every pair, listed once at rest."""
+        from ..materials import actuated_ids
+
+        B = self.batch_size
+        nx, ny, nz = self.canvas
+        U, C = self.sv_node.shape[1], self.cand.shape[1]
+        sv_node = np.zeros((B, U), dtype=np.int32)
+        sv_act = np.zeros((B, U, 2))
+        cand = np.zeros((B, C, 2), dtype=np.int32)
+        n_surf = np.zeros(B, dtype=np.int32)
+        n_cand = np.zeros(B, dtype=np.int32)
+        a = self.preset.actuation_amplitude
+        act_ids = actuated_ids()
+        for b in range(B):
+            surf, pairs = contact_candidates(batch.materials[b] != 0, self.preset.self_collision,
+                                             COLLISION_RADIUS)
+            n_surf[b], n_cand[b] = len(surf), len(pairs)
+            sv_node[b, :len(surf)] = (surf[:, 0] * (ny + 1) + surf[:, 1]) * (nz + 1) + surf[:, 2]
+            active = np.isin(batch.materials[b][tuple(surf.T)], act_ids)
+            phi = batch.phases[b][tuple(surf.T)]
+            sv_act[b, :len(surf), 0] = np.where(active, a * np.cos(2 * np.pi * phi), 0.0)
+            sv_act[b, :len(surf), 1] = np.where(active, a * np.sin(2 * np.pi * phi), 0.0)
+            cand[b, :len(pairs)] = pairs
+        self.sv_node.from_numpy(sv_node)
+        self.sv_act.from_numpy(sv_act.astype(np.float32 if self.preset.precision == "f32"
+                                             else np.float64))
+        self.cand.from_numpy(cand)
+        self.n_surf.from_numpy(n_surf)
+        self.n_cand.from_numpy(n_cand)
+
+    def reset(self, batch: BatchInput) -> float:
+        """Load a batch at rest (t = 0) for stepping by hand with `advance`; returns dt."""
+        self.dt = self.time_step(batch)
+        self._pack(batch)
+        self.n_done = 0
+        return self.dt
+
+    @ti.kernel
+    def _reset(self):
+        for b, i in self.x:
+            self.x[b, i] = self.x0[b, i]
+            self.v[b, i] = ti.Vector([0.0, 0.0, 0.0])
+            self.f[b, i] = ti.Vector([0.0, 0.0, 0.0])
+        for b in self.status:
+            self.status[b] = OK
+            self.fail_step[b] = -1
+
+    # -- the step ----------------------------------------------------------------------------
+    @ti.func
+    def _is_nonfinite(self, a):
+        """NaN/inf test on the bit pattern (immune to fast-math folding of NaN compares)."""
+        out = False
+        if ti.static(ti.lang.impl.get_runtime().default_fp == ti.f64):
+            exp = ti.u64(0x7FF0000000000000)
+            out = (ti.bit_cast(a, ti.u64) & exp) == exp
+        else:
+            out = (ti.bit_cast(a, ti.u32) & ti.u32(0x7F800000)) == ti.u32(0x7F800000)
+        return out
+
+    @ti.func
+    def _collisions(self, b, sn, cs):
+        """Penalty forces between candidate surface voxels, from the voxel centres (mean of the
+        8 corners) at the start of the step, each spread equally over the voxel's 8 corners.
+        envelope: Voxelyze's spheres, contact when the centre distance < 0.75 (s_i + s_j),
+        stiffness E L, undamped; contact: touching, distance < 0.5 (s_i + s_j), stiffness E L,
+        dashpot ratio collision_damping on the approach speed (never pulling)."""
+        for u in range(self.n_surf[b]):
+            n0 = self.sv_node[b, u]
+            c = ti.Vector([0.0, 0.0, 0.0])
+            w = ti.Vector([0.0, 0.0, 0.0])
+            for a in ti.static(self._corner_offsets):
+                c += self.x[b, n0 + a]
+                w += self.v[b, n0 + a]
+            self.cen[b, u] = c / 8
+            self.cvel[b, u] = w / 8
+            q = self.sv_act[b, u]
+            self.csc[b, u] = 1.0 + q[0] * sn + q[1] * cs
+        reach, k, cdamp = ti.static(self._c_reach, self._c_k, self._c_damp)
+        for c in range(self.n_cand[b]):
+            uv = self.cand[b, c]
+            d = self.cen[b, uv[1]] - self.cen[b, uv[0]]
+            dist = d.norm()
+            thr = reach * (self.csc[b, uv[0]] + self.csc[b, uv[1]])
+            if dist < thr:
+                nrm = d / dist
+                fn = k * (thr - dist)
+                if ti.static(not self._envelope):
+                    closing = (self.cvel[b, uv[1]] - self.cvel[b, uv[0]]).dot(nrm)
+                    fn = ti.max(fn - cdamp * closing, 0.0)
+                fv = fn / 8 * nrm
+                n1, n2 = self.sv_node[b, uv[0]], self.sv_node[b, uv[1]]
+                for a in ti.static(self._corner_offsets):
+                    self.f[b, n1 + a] = self.f[b, n1 + a] - fv
+                    self.f[b, n2 + a] = self.f[b, n2 + a] + fv
+
+    @ti.func
+    def _step(self, b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z):
+        # drive: rest length l0 (1 + sum_v w_v a sin(w t' + 2 pi phi_v)) = l0 + rs sin + rc cos,
+        # evaluated at t before this step (Voxelyze's one-step lag); off during the settle phase
+        t = ti.cast(n, float) * dt - settle
+        sn, cs = 0.0, 0.0
+        if t >= 0:
+            sn = ti.sin(omega * t)
+            cs = ti.cos(omega * t)
+        if ti.static(self._collide):
+            self._collisions(b, sn, cs)
+        # One pass over the nodes in index order. Node i's springs go to higher nodes j, so when
+        # i is reached every spring to a lower node has already scattered its force into f[i];
+        # after i's own springs f[i] is complete and i can move at once: no spring of this step
+        # reads it again. Each spring is evaluated once, with no atomics, in a fixed order.
+        for i in range(self.N):
+            xi = self.x[b, i]
+            vi = self.v[b, i]
+            fi = self.f[b, i]
+            for s in range(self.first[b, i], self.first[b, i + 1]):
+                j = self.other[b, s]
+                q = self.sp[b, s]
+                d = self.x[b, j] - xi
+                dv = self.v[b, j] - vi
+                l2 = d.dot(d)
+                inv_l = 1.0 / ti.sqrt(l2)
+                rest = q[2] + q[3] * sn + q[4] * cs
+                # tension (k stretch + c stretch rate) / length, times d: force on node i
+                fs = (q[0] * (l2 * inv_l - rest) + q[1] * dv.dot(d) * inv_l) * inv_l
+                fv = fs * d
+                fi += fv
+                self.f[b, j] = self.f[b, j] - fv
+            self.f[b, i] = ti.Vector([0.0, 0.0, 0.0])
+            npar = self.nodep[b, i]
+            if npar[NP_INV_M] > 0:
+                # external forces, then symplectic Euler (velocity first)
+                a = fi * npar[NP_INV_M] - npar[NP_GAMMA] * vi
+                a[2] -= g
+                if ti.static(self._quad_drag):
+                    for k in ti.static(range(3)):
+                        qk = npar[NP_QNEG + k]
+                        if vi[k] > 0:
+                            qk = npar[NP_QPOS + k]
+                        a[k] -= qk * ti.abs(vi[k]) * vi[k]
+                vn = vi + a * dt
+                if ti.static(self._floor):
+                    pen = floor_z - xi[2]
+                    if pen > 0:
+                        # penalty normal acceleration, never pulling
+                        an = ti.max(npar[NP_KC] * pen - npar[NP_CC] * vi[2], 0.0)
+                        vn[2] += an * dt
+                        # Coulomb friction on the tangential velocity: stick if the friction
+                        # impulse of this step can stop it (static coefficient when it was at
+                        # rest), else slide against it with the dynamic one
+                        vt = ti.Vector([vn[0], vn[1]])
+                        speed = vt.norm()
+                        mu = mu_d
+                        if ti.Vector([vi[0], vi[1]]).norm() <= mu_s * an * dt:
+                            mu = mu_s
+                        jf = mu * an * dt
+                        scale = 0.0
+                        if speed > jf:
+                            scale = 1.0 - jf / speed
+                        vn[0] *= scale
+                        vn[1] *= scale
+                xn = xi + vn * dt
+                dx = xn - self.x0[b, i]
+                d2 = dx.dot(dx)
+                if self._is_nonfinite(d2):
+                    self.status[b] = NONFINITE
+                    self.fail_step[b] = n + 1
+                elif d2 > lim2:
+                    self.status[b] = RUNAWAY
+                    self.fail_step[b] = n + 1
+                self.v[b, i] = vn
+                self.x[b, i] = xn
+
+    @ti.kernel
+    def _advance(self, n0: ti.i32, n1: ti.i32, dt: float, settle: float, omega: float, g: float,
+                 lim2: float, mu_s: float, mu_d: float, floor_z: float):
+        # one task per pair; its steps n0..n1-1 run serially inside (ti.loop_config: grain 1)
+        ti.loop_config(block_dim=1)
+        for b in range(self.batch_size):
+            for n in range(n0, n1):
+                if self.status[b] == OK:
+                    self._step(b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z)
+            tr = ti.Vector([0.0, 0.0, 0.0])
+            for i in range(self.N):
+                w = self.weight[b, i]
+                if w != 0:
+                    tr += w * self.x[b, i]
+            self.trace_now[b] = tr
+
+    def advance(self, n_steps: int) -> None:
+        """Advance every live pair by n_steps steps (after `reset` or `run`)."""
+        p = self.preset
+        self._advance(self.n_done, self.n_done + n_steps, self.dt, p.settle_time,
+                      2 * math.pi / p.actuation_period, p.gravity,
+                      (p.runaway_limit * p.voxel_size) ** 2, p.static_friction,
+                      p.dynamic_friction, p.floor_height)
+        self.n_done += n_steps
+
+    # -- run ---------------------------------------------------------------------------------
+    def run(self, batch: BatchInput) -> RawResult:
+        p = self.preset
+        dt = self.reset(batch)
+        steps, samples = sample_times(dt, p.total_time, p.sample_interval, start=p.settle_time)
+        B = self.batch_size
+        trace = np.empty((B, len(samples), 4))
+        for si, n_s in enumerate(samples):
+            self.advance(n_s - self.n_done)
+            trace[:, si, 0] = n_s * dt
+            trace[:, si, 1:] = self.trace_now.to_numpy()
+        # the steps after the last sample would change no trace sample: not run
+        status = self.status.to_numpy().astype(np.int64)
+        fstep = self.fail_step.to_numpy()
+        fail_time = np.where(status != OK, fstep * dt, np.nan)
+        for b in np.flatnonzero(status != OK):
+            trace[b, np.array(samples) >= fstep[b], 1:] = np.nan
+        return RawResult(trace=trace, status=status, fail_time=fail_time, dt=dt, steps=steps)
+
+    # -- diagnostics -------------------------------------------------------------------------
+    @ti.kernel
+    def _energy(self, t: float, omega: float, g: float):
+        for b in range(self.batch_size):
+            sn, cs = 0.0, 0.0
+            if t >= 0:
+                sn = ti.sin(omega * t)
+                cs = ti.cos(omega * t)
+            ek, ee, eg = 0.0, 0.0, 0.0
+            for i in range(self.N):
+                m = self.mass[b, i]
+                ek += 0.5 * m * self.v[b, i].dot(self.v[b, i])
+                eg += m * g * self.x[b, i][2]
+            for i in range(self.N):
+                for s in range(self.first[b, i], self.first[b, i + 1]):
+                    q = self.sp[b, s]
+                    ext = (self.x[b, self.other[b, s]] - self.x[b, i]).norm() - (
+                        q[2] + q[3] * sn + q[4] * cs)
+                    ee += 0.5 * q[0] * ext * ext
+            self.energies[b] = ti.Vector([ek, ee, eg])
+
+    def energy(self) -> np.ndarray:
+        """[B, 3]: kinetic, spring and gravitational energy (J, gravity from z = 0) now."""
+        p = self.preset
+        self._energy(self.n_done * self.dt - p.settle_time, 2 * math.pi / p.actuation_period,
+                     p.gravity)
+        return self.energies.to_numpy()
+
+    def free_end(self) -> np.ndarray:
+        """[B, 3] the traced free end (weighted mean voxel centre) after the last advance."""
+        return self.trace_now.to_numpy()
+
+    def positions(self) -> np.ndarray:
+        """[B, N, 3] node positions now (m); node n = (i * (ny+1) + j) * (nz+1) + k."""
+        return self.x.to_numpy()
+
+
+def throughput(batch_sizes=(1, 50, 450), precision="f64", steps=1000, repeats=3,
+               morphology=None, seed=0):
+    """Voxel-steps per second of the physical preset for each batch size: {B: (per wall-clock
+    second, per CPU-second of this process)}, filled voxels x steps over the stepping time
+    (median of `repeats`; set-up and compile not included). On a shared machine the second
+    figure shows what the code does per core it actually got."""
+    import time
+
+    from .. import Simulator, load_preset
+    from ..morphology import Morphology
+
+    p = load_preset("physical").replace(precision=precision)
+    sim = Simulator(p)
+    m = morphology or Morphology.with_shell(name="full")   # 1280 voxels, 1152 of them active
+    rng = np.random.default_rng(seed)
+    out = {}
+    for B in batch_sizes:
+        batch = sim.prepare([m] * B, rng.uniform(0, 1, (B,) + m.shape))
+        eng = sim._engine(B, m.shape)
+        eng.reset(batch)
+        eng.advance(2)                                      # compile (or load from cache)
+        wall, cpu = [], []
+        for _ in range(repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            eng.advance(steps)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        work = B * m.n_voxels * steps
+        out[B] = (work / float(np.median(wall)), work / float(np.median(cpu)))
+    return out
+
