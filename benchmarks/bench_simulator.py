@@ -1,4 +1,4 @@
-"""Simulator throughput (issue: simulator core). Prints the figures, and JSON with --json.
+"""Simulator throughput: prints the figures, then one JSON line (only the JSON with --json).
 
     python benchmarks/bench_simulator.py [--json] [--quick] [--arch cpu]
 """
@@ -15,5 +15,6 @@ if __name__ == "__main__":
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
     res = run_bench(arch=a.arch, quick=a.quick, repeats=a.repeats)
-    print(format_bench(res))
+    if not a.json:
+        print(format_bench(res))
     print(json.dumps(res))

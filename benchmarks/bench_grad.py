@@ -1,0 +1,178 @@
+"""Figures of the phase gradient (docs/gradients.md):
+
+    python benchmarks/bench_grad.py time        # gradient / forward time, paper, catheter_2
+    python benchmarks/bench_grad.py memory      # long-horizon gradient: physical preset, full
+                                                # duration, one morphology (run in a subprocess
+                                                # so that ru_maxrss is its own)
+    python benchmarks/bench_grad.py catheter    # phase scan vs Adam from random starts
+    python benchmarks/bench_grad.py compare     # gradient vs NEAT, same budget of simulated steps
+
+Timings are medians on a shared 2-core machine: compare the ratios, not the absolute times.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def bench_time(repeats: int = 7) -> dict:
+    from taichi_softbot import grad
+    from taichi_softbot.library import load_morphology, load_set
+    out = {}
+    for label, morphs in (("catheter_2", [load_morphology("catheter_2")]),
+                          ("authors set (3)", load_set("authors"))):
+        rng = np.random.default_rng(0)
+        ph = rng.random((len(morphs),) + morphs[0].shape)
+        grad.fitness("paper", morphs, ph)
+        grad.value_and_grad("paper", morphs, ph)            # compile, fields
+        tf, tg = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            grad.fitness("paper", morphs, ph)
+            t1 = time.perf_counter()
+            grad.value_and_grad("paper", morphs, ph)
+            t2 = time.perf_counter()
+            tf.append(t1 - t0)
+            tg.append(t2 - t1)
+        out[label] = {"forward_s": float(np.median(tf)), "gradient_s": float(np.median(tg)),
+                      "ratio": float(np.median(np.array(tg) / np.array(tf)))}
+    return out
+
+
+def _memory_child(morph: str, engine: str) -> dict:
+    from taichi_softbot import grad
+    from taichi_softbot.library import load_morphology
+    from taichi_softbot.preset import load_preset
+    p = load_preset("physical").replace(engine=engine)
+    m = load_morphology(morph)
+    ph = np.random.default_rng(0).random(m.shape)
+    t0 = time.perf_counter()
+    f = grad.fitness(p, [m], ph[None])
+    t1 = time.perf_counter()
+    rss_fwd = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    fit, g, runner = grad.value_and_grad(p, [m], ph[None], return_runner=True)
+    t2 = time.perf_counter()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"morphology": morph, "engine": engine, "steps": runner.steps,
+            "segment_K": runner.K, "segments": runner.n_seg,
+            "field_bytes_MiB": runner.field_bytes() / 2 ** 20,
+            "peak_rss_after_forward_MiB": rss_fwd / 1024, "peak_rss_MiB": rss / 1024,
+            "forward_s": t1 - t0, "gradient_s": t2 - t1, "fitness": float(fit[0]),
+            "forward_fitness": float(f[0]), "grad_norm": float(np.linalg.norm(g))}
+
+
+def bench_memory(morph: str = "catheter_2", engine: str = "voxel_body") -> dict:
+    cmd = [sys.executable, __file__, "_memory", "--morphology", morph, "--engine", engine]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode:
+        raise SystemExit(res.stderr[-2000:])
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def adam_run(morphs, rng, iterations: int, lr: float = 0.02, patience: int = 15,
+             preset: str = "paper"):
+    """The `gradient` optimiser driven directly (fitness from the gradient call itself)."""
+    from evolution.gradient import GradientConfig, GradientOptimizer, canvas_grad_to_vector
+    from taichi_softbot import grad
+    from taichi_softbot.grad import mean_value_and_grad
+    from evolution.decoders import vector_to_canvas
+    shape = morphs[0].shape
+    opt = GradientOptimizer(GradientConfig(lr=lr, patience=patience), rng,
+                            genome_size=int(np.prod(shape)))
+    cache = {}
+
+    def grad_fn(genomes):
+        ph = vector_to_canvas(genomes[0], shape)
+        f, g = mean_value_and_grad(preset, morphs, ph)
+        cache["f"] = f
+        return np.array([f]), g[None, None], ph[None, None]
+
+    opt.attach_gradient(grad_fn)
+    curve = []
+    for _ in range(iterations):
+        x = opt.ask()[0]
+        f = float(np.mean(grad.fitness(preset, morphs, vector_to_canvas(x, shape)[None]
+                                       .repeat(len(morphs), 0))))
+        opt.tell([f])
+        curve.append(max(f, curve[-1] if curve else -np.inf))
+    del canvas_grad_to_vector
+    return opt, curve
+
+
+def bench_catheter(iterations: int = 150, seeds=(0, 1)) -> dict:
+    from taichi_softbot import grad
+    from taichi_softbot.library import load_morphology
+    m = load_morphology("catheter_2")
+    phis = np.round(np.arange(0.0, 1.0, 0.025), 4)
+    scan = grad.fitness("paper", [m], phis[:, None, None, None] * np.ones((1,) + m.shape))
+    i = int(np.nanargmax(scan))
+    out = {"scan_best_phi": float(phis[i]), "scan_best_mm": float(scan[i] * 1e3),
+           "scan_phi_0.25_mm": float(scan[list(phis).index(0.25)] * 1e3), "adam": []}
+    for s in seeds:
+        opt, curve = adam_run([m], np.random.default_rng(s), iterations)
+        out["adam"].append({"seed": s, "best_mm": opt.best[1] * 1e3, "restarts": opt.restarts,
+                            "start_mm": curve[0] * 1e3,
+                            "best_at_iter": int(np.argmax(np.array(curve) >= curve[-1]))})
+    return out
+
+
+def bench_compare(neat_generations: int = 6, pop: int = 30, seed: int = 0) -> dict:
+    """Budget in simulated steps: NEAT pays steps per evaluation; a gradient iteration pays
+    one fitness run plus one gradient (forward + reverse sweep = 2 runs' steps): 3 runs."""
+    from evolution.decoders import CPPNDecoder
+    from evolution.evaluate import Evaluator
+    from evolution.executors import make_executor
+    from evolution.neat.config import NEATConfig
+    from evolution.neat.optimizer import NEAT
+    from taichi_softbot.library import load_morphology
+    from taichi_softbot.preset import load_preset
+    m = load_morphology("catheter_2")
+    preset = load_preset("paper")
+    dec = CPPNDecoder(m.shape)
+    rng = np.random.default_rng(seed)
+    neat = NEAT(NEATConfig(pop_size=pop), rng, **dec.optimizer_kwargs())
+    ev = Evaluator(dec, make_executor("local", "cpu", None, {}), [m], preset, "dz")
+    best, runs = -np.inf, 0
+    for _ in range(neat_generations):
+        gs = neat.ask()
+        res, _ = ev(gs, neat)
+        runs += len(gs)
+        best = max(best, float(np.nanmax(res.fitness)))
+        neat.tell([float(v) for v in res.fitness])
+    iters = runs // 3
+    opt, curve = adam_run([m], np.random.default_rng(seed), iters)
+    return {"budget_runs": runs, "neat_best_mm": best * 1e3, "neat_generations": neat_generations,
+            "neat_pop": pop, "gradient_iterations": iters, "gradient_best_mm": opt.best[1] * 1e3,
+            "gradient_restarts": opt.restarts}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("what", choices=["time", "memory", "catheter", "compare", "_memory"])
+    ap.add_argument("--morphology", default="catheter_2")
+    ap.add_argument("--engine", default="voxel_body")
+    ap.add_argument("--iterations", type=int, default=150)
+    ap.add_argument("--generations", type=int, default=6)
+    a = ap.parse_args(argv)
+    if a.what == "time":
+        res = bench_time()
+    elif a.what == "memory":
+        res = bench_memory(a.morphology, a.engine)
+    elif a.what == "_memory":
+        res = _memory_child(a.morphology, a.engine)
+    elif a.what == "catheter":
+        res = bench_catheter(a.iterations)
+    else:
+        res = bench_compare(a.generations)
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
