@@ -154,6 +154,22 @@ class Evaluator:
                               self.preset, self.metric, self.aggregate)
         return self.executor.evaluate(task)
 
+    def value_and_grad(self, genomes, optimizer=None):
+        """(fitness [G], d fitness / d phases [G, M, nx, ny, nz], phases) by autodiff, in
+        this process (docs/gradients.md); a genome ("phases", array [M, nx, ny, nz]) stands
+        for those phases as they are (a gradient optimiser's refined copy)."""
+        from taichi_softbot.grad import value_and_grad
+        if all(isinstance(g, tuple) and len(g) == 2 and g[0] == "phases" for g in genomes):
+            phases = np.stack([np.asarray(g[1], dtype=np.float64) for g in genomes])
+        else:
+            phases = self.phases(genomes, optimizer)
+        G, M = phases.shape[:2]
+        if self.aggregate != "mean":
+            raise SimulationError(f"gradients need aggregate 'mean', not '{self.aggregate}'")
+        fit, g = value_and_grad(self.preset, self.morphologies * G,
+                                phases.reshape(G * M, *phases.shape[2:]), metric=self.metric)
+        return fit.reshape(G, M).mean(axis=1), g.reshape(phases.shape) / M, phases
+
     def __call__(self, genomes, optimizer=None) -> tuple[EvaluationResult, np.ndarray]:
         phases = self.phases(genomes, optimizer)
         return self.evaluate_phases(phases), phases

@@ -3,7 +3,7 @@ from taichi_softbot.registry import Registry
 
 OPTIMIZERS = Registry("algorithm", "evolution.optimizers",
                       builtin_modules=["evolution.neat.optimizer", "evolution.sga",
-                                       "evolution.hyperneat"])
+                                       "evolution.hyperneat", "evolution.gradient"])
 DECODERS = Registry("decoder", "evolution.decoders",
                     builtin_modules=["evolution.decoders", "evolution.hyperneat"])
 ACTIVATIONS = Registry("activation function", "evolution.activations",

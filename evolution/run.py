@@ -137,6 +137,9 @@ class Run:
         bar = ProgressBar(self.cfg.generations, self.generation, enabled=not self.quiet)
         self.executor = self.cfg.make_executor()
         self.evaluator = self.cfg.make_evaluator(self.executor)
+        if hasattr(self.optimizer, "attach_gradient"):      # evolution/gradient.py
+            self.optimizer.attach_gradient(
+                lambda gs: self.evaluator.value_and_grad(gs, self.optimizer))
         try:
             while not self.finished:
                 row = self.step()

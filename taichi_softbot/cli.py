@@ -69,6 +69,16 @@ def cmd_show(args) -> int:
     return show_main(args)
 
 
+def cmd_gradcheck(args) -> int:
+    from .grad_check import gradcheck_command
+    return gradcheck_command(args)
+
+
+def cmd_sensitivity(args) -> int:
+    from .grad_check import sensitivity_command
+    return sensitivity_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m taichi_softbot",
                                 description="Voxel soft actuator simulator (Taichi).")
@@ -101,7 +111,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", help="output folder (default RUN_DIR/show)")
     v.add_argument("--animate", action="store_true", help="also write a GIF of the bending")
     v.add_argument("--arch", default="cpu")
+    v.add_argument("--overlay", help=".npy [nx, ny, nz] drawn on the voxels (e.g. a "
+                                     "sensitivity map from `sensitivity`)")
     v.set_defaults(func=cmd_show)
+
+    from .grad_check import add_arguments
+    gc = sub.add_parser("gradcheck", help="autodiff phase gradient vs central differences")
+    add_arguments(gc, check=True)
+    gc.set_defaults(func=cmd_gradcheck)
+    sn = sub.add_parser("sensitivity", help="map of d fitness / d phase per voxel (.npy, png)")
+    add_arguments(sn, check=False)
+    sn.set_defaults(func=cmd_sensitivity)
     return p
 
 

@@ -370,6 +370,15 @@ def main(args) -> int:
         written.append(p)
     else:
         print("no network to draw: the genome is a plain vector (sga)")
+    if getattr(args, "overlay", None):
+        from .sensitivity import draw_3d
+        try:
+            ov = np.load(args.overlay, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise ShowError(f"{args.overlay}: cannot read a .npy overlay: {exc}") from None
+        p = out / f"{name}_overlay.png"
+        draw_3d(m, ov, p, f"{name}: {Path(args.overlay).name}", Path(args.overlay).stem)
+        written.append(p)
     if args.animate:
         p = out / f"{name}_bending.gif"
         bending_gif(m, phases, trace, preset, p, name)

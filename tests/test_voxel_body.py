@@ -183,7 +183,8 @@ def test_momentum_conserved_unclamped(catheter_2):
     s = sim("paper")
     free = catheter_2.copy(fixed_region=np.zeros(catheter_2.shape, dtype=bool))
     raw = engine_run(s, [free] * 3, uniform(*PHIS))
-    mom = s._engine(3, free.shape).mom.to_numpy()[:, :free.n_voxels]
+    eng = s._engine(3, free.shape)
+    mom = eng.mom.to_numpy()[eng.final_slot][:, :free.n_voxels]   # state is [slot, b, v]
     per_voxel = np.abs(mom).max()
     assert per_voxel > 1.0                                 # voxels carry real momentum (kg m/s)
     assert np.abs(mom.sum(axis=1)).max() < 1e-9 * per_voxel * free.n_voxels

@@ -4,12 +4,14 @@ produced the paper's numbers (the model is written out in docs/engine-voxel-body
 
 Layout: voxels of pair b are listed compactly in Voxelyze's simulation order (flat canvas index
 x + nx*(y + ny*z) ascending), fields are [B, n_cells] for voxels and [B, n_face_pairs] for
-bonds.
+bonds; the evolving state has a leading time-slot axis [slot, B, ...]: a step reads slot t0 and
+writes slot t1 (2 slots for a forward run, K + 1 for a differentiable segment: see
+taichi_softbot/grad_voxel_body.py and docs/gradients.md).
 One step = four kernels: beam forces (one thread per bond, written to the bond), contact forces
-(one thread per voxel over its own partner list), integration (one thread per voxel, gathering
-its at most 6 bonds in a fixed order) and a per-pair pass (failure, max speed, trace sample).
-No float atomics anywhere, so results are bit-identical run to run and independent of the
-other pairs in the batch.
+(one thread per voxel over its own partner list, summed into that voxel's own element),
+integration (one thread per voxel, gathering its at most 6 bonds in a fixed order) and a
+per-pair pass (failure, max speed, trace sample). No element is written by two threads, so
+results are bit-identical run to run and independent of the other pairs in the batch.
 """
 import math
 
@@ -135,6 +137,18 @@ def rot_matrix(q):
 
 
 @ti.func
+def detached(x):
+    """x with a zero derivative (a round trip through its bits, which autodiff does not
+    follow); the value is unchanged."""
+    out = x
+    if ti.static(ti.lang.impl.get_runtime().default_fp == ti.f64):
+        out = ti.bit_cast(ti.bit_cast(ti.cast(x, ti.f64), ti.u64), ti.f64)
+    else:
+        out = ti.bit_cast(ti.bit_cast(ti.cast(x, ti.f32), ti.u32), ti.f32)
+    return out
+
+
+@ti.func
 def rotvec(q):
     """Rotation vector of a unit quaternion (Voxelyze: 1-w^2 as the squared axis length and
     acos(w) ~ sqrt(2-2w) for small angles)."""
@@ -143,7 +157,12 @@ def rotvec(q):
     if sl > 0:
         w = ti.min(q[0], 1.0)
         if sl < SLTHRESH_ACOS2SQRT:
-            out = ti.Vector([q[1], q[2], q[3]]) * 2.0 * ti.sqrt((2.0 - 2.0 * w) / sl)
+            # (2 - 2w) / sl is 2 / (1 + w) up to rounding; its value is kept bit for bit but
+            # differentiated as 2 / (1 + w): the quotient's own derivative is rounding noise
+            # of order eps / sl (both terms cancel), which reverse mode would amplify
+            f = ti.sqrt((2.0 - 2.0 * w) / sl)
+            smooth = ti.sqrt(2.0 / (1.0 + w))
+            out = ti.Vector([q[1], q[2], q[3]]) * 2.0 * (detached(f) + (smooth - detached(smooth)))
         else:
             out = ti.Vector([q[1], q[2], q[3]]) * 2.0 * ti.acos(w) / ti.sqrt(sl)
     return out
@@ -226,7 +245,11 @@ class VoxelBodyEngine(Engine):
 
     name = "voxel_body"
 
-    def __init__(self, preset, batch_size: int, canvas: tuple[int, int, int]):
+    def __init__(self, preset, batch_size: int, canvas: tuple[int, int, int],
+                 slots: int = 2, needs_grad: bool = False):
+        """slots: time slots of the state (2 for a forward run: step n reads slot (n-1) % 2
+        and writes slot n % 2; K + 1 for a K-step differentiable segment, see grad_voxel_body);
+        needs_grad: allocate the adjoints of the real-valued state (reverse-mode autodiff)."""
         super().__init__(preset, batch_size, canvas)
         if preset.self_collision not in COLLISION_MODES:
             from ..errors import PresetError
@@ -241,6 +264,8 @@ class VoxelBodyEngine(Engine):
         self.NV, self.NB = NV, NB
         vec3 = ti.types.vector(3, real)
         vec4 = ti.types.vector(4, real)
+        T = self.slots = int(slots)
+        g = bool(needs_grad)
         # per pair
         self.nv = ti.field(ti.i32, shape=B)
         self.nb = ti.field(ti.i32, shape=B)
@@ -250,28 +275,29 @@ class VoxelBodyEngine(Engine):
         # per voxel: static data
         self.mid = ti.field(ti.i32, shape=(B, NV))
         self.fixed = ti.field(ti.i32, shape=(B, NV))
-        self.phase = ti.Vector.field(2, real, shape=(B, NV))  # cos, sin of 2 pi phi
+        self.phase = ti.Vector.field(2, real, shape=(B, NV), needs_grad=g)  # cos, sin of 2 pi phi
         self.few = ti.field(real, shape=(B, NV))          # free-end weight
         self.pos0 = ti.field(vec3, shape=(B, NV))
         self.bond_of = ti.Vector.field(6, ti.i32, shape=(B, NV))
         self.exposed = ti.Vector.field(6, ti.i32, shape=(B, NV))
-        # per voxel: state
-        self.pos = ti.field(vec3, shape=(B, NV))
-        self.mom = ti.field(vec3, shape=(B, NV))           # linear momentum P
-        self.ang = ti.field(vec3, shape=(B, NV))           # angular momentum H
-        self.q = ti.field(vec4, shape=(B, NV))
-        self.s = ti.field(real, shape=(B, NV))             # current edge (scale)
-        self.vel = ti.field(vec3, shape=(B, NV))           # P / m after the last step
-        self.fcol = ti.field(vec3, shape=(B, NV))
+        # per voxel: state, time-indexed [slot, b, v] (a step reads slot t0, writes slot t1,
+        # so that no element read in a step is overwritten: Taichi's reverse-mode rule)
+        self.pos = ti.field(vec3, shape=(T, B, NV), needs_grad=g)
+        self.mom = ti.field(vec3, shape=(T, B, NV), needs_grad=g)   # linear momentum P
+        self.ang = ti.field(vec3, shape=(T, B, NV), needs_grad=g)   # angular momentum H
+        self.q = ti.field(vec4, shape=(T, B, NV), needs_grad=g)
+        self.s = ti.field(real, shape=(T, B, NV), needs_grad=g)     # current edge (scale)
+        self.vel = ti.field(vec3, shape=(T, B, NV), needs_grad=g)   # P / m after the step
+        self.fcol = ti.field(vec3, shape=(T, B, NV), needs_grad=g)  # contact force of step t0
         self.bad = ti.field(ti.i32, shape=(B, NV))
         self.stat_fric = ti.field(ti.i32, shape=(B, NV))
         # per bond
         self.bv = ti.Vector.field(3, ti.i32, shape=(B, NB))  # v1, v2, axis
-        self.small = ti.field(ti.i32, shape=(B, NB))
+        self.small = ti.field(ti.i32, shape=(T, B, NB))
         # last local (delta, theta1, theta2) of each bond, for its dashpots
-        self.last = ti.Vector.field(9, real, shape=(B, NB))
+        self.last = ti.Vector.field(9, real, shape=(T, B, NB), needs_grad=g)
         # world-frame (F1, M1, F2, M2): force and bond moment at voxel 1, then at voxel 2
-        self.fout = ti.Vector.field(12, real, shape=(B, NB))
+        self.fout = ti.Vector.field(12, real, shape=(T, B, NB), needs_grad=g)
         # tables per material
         self.pconst = ti.Vector.field(N_CONST, real, shape=(256, 256))
         self.vconst = ti.Vector.field(8, real, shape=256)
@@ -334,22 +360,44 @@ class VoxelBodyEngine(Engine):
                 if n > 1:
                     due &= self.status.to_numpy() == OK     # failed pairs stay frozen
                 if due.any():
-                    self._rebuild(setups, np.flatnonzero(due), mode, first=(n == 1))
+                    self._rebuild(setups, np.flatnonzero(due), mode, first=(n == 1),
+                                  slot=(n - 1) % 2)
                     acc[due] = 0.0
             t_prev = t
-            self._bonds(nbmax, 1.0 / dt, 1 if n == 1 else 0)
-            if mode:
-                self._contacts(self.cidx, nvmax, mode)
-            drive = 1 if t_prev >= p.settle_time - 1e-12 * max(1.0, p.settle_time) else 0
-            arg = 2.0 * math.pi * (t_prev - p.settle_time) / p.actuation_period
-            self._integrate(nvmax, dt, math.sin(arg), math.cos(arg), drive, mode)
+            t0, t1 = (n - 1) % 2, n % 2
+            self._step(t0, t1, nbmax, nvmax, dt, t_prev, n, mode, 1)
             t = t + dt
-            self._pairs(self.trace, nvmax, t, sample_of.get(n, -1))
+            self._pairs(self.trace, t1, nvmax, t, sample_of.get(n, -1))
+        self.final_slot = steps % 2          # the slot holding the state after the last step
         trace = self.trace.to_numpy()
         status = self.status.to_numpy().astype(np.int64)
         ft = self.fail_time.to_numpy()
         ft = np.where(status == OK, np.nan, ft)
         return RawResult(trace=trace, status=status, fail_time=ft, dt=dt, steps=steps)
+
+    def _step(self, t0: int, t1: int, nbmax: int, nvmax: int, dt: float, t_prev: float, n: int,
+              mode: int, check: int) -> None:
+        """One step (beams, contacts, integration) from slot t0 to slot t1; t_prev: the time
+        before this step's increment (the drive's clock), n: the 1-based step index."""
+        p = self.preset
+        self._bonds(t0, t1, nbmax, 1.0 / dt, 1 if n == 1 else 0)
+        if mode:
+            self._clear_contacts(t0)
+            self._contacts(self.cidx, t0, nvmax, mode)
+        drive = 1 if t_prev >= p.settle_time - 1e-12 * max(1.0, p.settle_time) else 0
+        arg = 2.0 * math.pi * (t_prev - p.settle_time) / p.actuation_period
+        self._integrate(t0, t1, nvmax, dt, math.sin(arg), math.cos(arg), drive, mode, check)
+
+    def _step_grad(self, t0: int, t1: int, nbmax: int, nvmax: int, dt: float, t_prev: float,
+                   n: int, mode: int) -> None:
+        """Reverse-mode adjoint of _step (Taichi's kernel.grad, in reverse kernel order)."""
+        p = self.preset
+        drive = 1 if t_prev >= p.settle_time - 1e-12 * max(1.0, p.settle_time) else 0
+        arg = 2.0 * math.pi * (t_prev - p.settle_time) / p.actuation_period
+        self._integrate.grad(t0, t1, nvmax, dt, math.sin(arg), math.cos(arg), drive, mode, 0)
+        if mode:
+            self._contacts.grad(self.cidx, t0, nvmax, mode)
+        self._bonds.grad(t0, t1, nbmax, 1.0 / dt, 1 if n == 1 else 0)
 
     # ---- loading ----------------------------------------------------------------------------
     def setup_for(self, materials: np.ndarray, fixed: np.ndarray, key: bytes | None = None
@@ -418,7 +466,7 @@ class VoxelBodyEngine(Engine):
         self.few.from_numpy(np.where(valid, fe, 0.0))
         return setups
 
-    def _rebuild(self, setups, which, mode, first: bool) -> None:
+    def _rebuild(self, setups, which, mode, first: bool, slot: int = 0) -> None:
         """(Re)build the contact lists of pairs `which` from their current state (Voxelyze's
         CalcL1Bonds). The first build uses the nominal state: cached per morphology and, as
         whole arrays, per batch; later rebuilds move only the due pairs' rows."""
@@ -452,7 +500,7 @@ class VoxelBodyEngine(Engine):
             s = setups[bb]
             pos = np.zeros((s.nv, 3))
             sc = np.zeros(s.nv)
-            self._get_pair(bb, pos, sc)
+            self._get_pair(slot, bb, pos, sc)
             st, oth = partner_lists(contact_pairs(s, pos, sc, L, mname), s.nv)
             if len(oth) > self.cap:                       # rare: grow, keeping the others
                 old = self.cidx.to_numpy()
@@ -464,11 +512,11 @@ class VoxelBodyEngine(Engine):
                            s.nv, len(oth))
 
     @ti.kernel
-    def _get_pair(self, b: ti.i32, pos: ti.types.ndarray(), sc: ti.types.ndarray()):
+    def _get_pair(self, t: ti.i32, b: ti.i32, pos: ti.types.ndarray(), sc: ti.types.ndarray()):
         for v in range(self.nv[b]):
             for c in ti.static(range(3)):
-                pos[v, c] = self.pos[b, v][c]
-            sc[v] = self.s[b, v]
+                pos[v, c] = self.pos[t, b, v][c]
+            sc[v] = self.s[t, b, v]
 
     @ti.kernel
     def _set_pair(self, cidx: ti.template(), b: ti.i32, st: ti.types.ndarray(),
@@ -488,19 +536,20 @@ class VoxelBodyEngine(Engine):
     @ti.kernel
     def _reset_k(self, trace: ti.template()):
         L = self.preset.voxel_size
-        for b, v in self.pos:
-            self.pos[b, v] = self.pos0[b, v]
-            self.mom[b, v] = ti.Vector([0.0, 0.0, 0.0])
-            self.ang[b, v] = ti.Vector([0.0, 0.0, 0.0])
-            self.vel[b, v] = ti.Vector([0.0, 0.0, 0.0])
-            self.fcol[b, v] = ti.Vector([0.0, 0.0, 0.0])
-            self.q[b, v] = ti.Vector([1.0, 0.0, 0.0, 0.0])
-            self.s[b, v] = L
+        for b, v in self.pos0:
+            self.pos[0, b, v] = self.pos0[b, v]
+            self.mom[0, b, v] = ti.Vector([0.0, 0.0, 0.0])
+            self.ang[0, b, v] = ti.Vector([0.0, 0.0, 0.0])
+            self.vel[0, b, v] = ti.Vector([0.0, 0.0, 0.0])
+            self.q[0, b, v] = ti.Vector([1.0, 0.0, 0.0, 0.0])
+            self.s[0, b, v] = L
             self.bad[b, v] = 0
             self.stat_fric[b, v] = 0
-        for b, k in self.small:
-            self.small[b, k] = 1
-            self.last[b, k] = ti.Vector.zero(self.real, 9)
+        for t, b, v in self.fcol:
+            self.fcol[t, b, v] = ti.Vector([0.0, 0.0, 0.0])
+        for b, k in self.bv:
+            self.small[0, b, k] = 1
+            self.last[0, b, k] = ti.Vector.zero(self.real, 9)
         for b in self.status:
             self.status[b] = OK
             self.fail_time[b] = 0.0
@@ -509,23 +558,24 @@ class VoxelBodyEngine(Engine):
             trace[b, i] = ti.Vector([ti.math.nan, ti.math.nan, ti.math.nan, ti.math.nan])
 
     @ti.kernel
-    def _bonds(self, nbmax: ti.i32, dti: float, first: ti.i32):
-        """Beam forces and moments of every bond from the state at the start of the step."""
-        L = self.preset.voxel_size
-        bz = 0.5 * self.preset.bond_damping
+    def _bonds(self, t0: ti.i32, t1: ti.i32, nbmax: ti.i32, dti: float, first: ti.i32):
+        """Beam forces and moments of every bond from the state at the start of the step (slot
+        t0); the small-angle flag and the dashpots' last local quantities go to slot t1."""
+        L = ti.static(self.preset.voxel_size)
+        bz = ti.static(0.5 * self.preset.bond_damping)
         for b, k in ti.ndrange(self.batch_size, nbmax):
             if k < self.nb[b] and self.status[b] == OK:
                 v1 = self.bv[b, k][0]
                 v2 = self.bv[b, k][1]
                 ax = self.bv[b, k][2]
-                rel = to_x(ax, self.pos[b, v2] - self.pos[b, v1])
-                q1 = q_to_x(ax, self.q[b, v1])
-                q2 = q_to_x(ax, self.q[b, v2])
+                rel = to_x(ax, self.pos[t0, b, v2] - self.pos[t0, b, v1])
+                q1 = q_to_x(ax, self.q[t0, b, v1])
+                q2 = q_to_x(ax, self.q[t0, b, v2])
                 R1 = rot_matrix(q1)
                 d = R1.transpose() @ rel               # q1^-1 (p2 - p1)
                 qr = qmul(qconj(q1), q2)
-                l0 = (self.s[b, v1] + self.s[b, v2]) * 0.5
-                small = self.small[b, k]
+                l0 = (self.s[t0, b, v1] + self.s[t0, b, v2]) * 0.5
+                small = self.small[t0, b, k]
                 changed = 0
                 # bend (|dy| + |dz|) / dx and extension dx / l0 against the switch thresholds;
                 # for dx > 0 compared without dividing (l0 > 0 always)
@@ -574,7 +624,7 @@ class VoxelBodyEngine(Engine):
                 if changed == 0:
                     if first == 0:
                         # dashpots on backward differences of the bond's own local quantities
-                        la = self.last[b, k]
+                        la = self.last[t0, b, k]
                         rv = (ti.Vector([la[0], la[1], la[2]]) * -1.0 + p2) * dti
                         w1 = (ti.Vector([la[3], la[4], la[5]]) * -1.0 + th1) * dti
                         w2 = (ti.Vector([la[6], la[7], la[8]]) * -1.0 + th2) * dti
@@ -591,9 +641,11 @@ class VoxelBodyEngine(Engine):
                         M2 += 0.5 * bz * ti.Vector([c[13] * (w2[0] - w1[0]),
                                                     c[11] * rv[2] + c[15] * (w1[1] + 2.0 * w2[1]),
                                                     -c[11] * rv[1] + c[15] * (w1[2] + 2.0 * w2[2])])
-                    self.last[b, k] = ti.Vector([p2[0], p2[1], p2[2], th1[0], th1[1], th1[2],
-                                                 th2[0], th2[1], th2[2]])
-                self.small[b, k] = small
+                    self.last[t1, b, k] = ti.Vector([p2[0], p2[1], p2[2], th1[0], th1[1],
+                                                     th1[2], th2[0], th2[1], th2[2]])
+                else:                                 # a switch keeps the old quantities
+                    self.last[t1, b, k] = self.last[t0, b, k]
+                self.small[t1, b, k] = small
                 # back to world axes: undo the alignment, voxel 1's rotation, the permutation
                 if small == 0:
                     R1 = R1 @ rot_matrix(qa).transpose()
@@ -603,70 +655,78 @@ class VoxelBodyEngine(Engine):
                     f2w = to_orig(ax, R1 @ F2)
                 m1w = to_orig(ax, R1 @ M1)
                 m2w = to_orig(ax, R1 @ M2)
-                self.fout[b, k] = ti.Vector([f1w[0], f1w[1], f1w[2], m1w[0], m1w[1], m1w[2],
+                self.fout[t0, b, k] = ti.Vector([f1w[0], f1w[1], f1w[2], m1w[0], m1w[1], m1w[2],
                                              f2w[0], f2w[1], f2w[2], m2w[0], m2w[1], m2w[2]])
 
     @ti.kernel
-    def _contacts(self, cidx: ti.template(), nvmax: ti.i32, mode: ti.i32):
+    def _contacts(self, cidx: ti.template(), t0: ti.i32, nvmax: ti.i32, mode: ti.template()):
         """Contact force on each voxel from its own partner list (mode 1: Voxelyze's 1.5 L
-        sphere envelope, no damping; mode 2: touching cubes with a normal dashpot)."""
-        zc = self.preset.collision_damping
+        sphere envelope, no damping; mode 2: touching cubes with a normal dashpot). Summed
+        into fcol (cleared by _clear_contacts) rather than a loop-carried local, so that the
+        adjoint needs no autodiff stack."""
+        zc = ti.static(self.preset.collision_damping)
         for b, v in ti.ndrange(self.batch_size, nvmax):
             if v < self.nv[b] and self.status[b] == OK:
-                f = ti.Vector([0.0, 0.0, 0.0])
-                pv = self.pos[b, v]
-                sv = self.s[b, v]
                 mv = self.mid[b, v]
                 for e in range(self.cstart[b, v], self.cstart[b, v + 1]):
+                    # voxel v's own state is read inside the loop: a loop-invariant local
+                    # would need its adjoint summed across iterations (wrong in Taichi 1.7)
+                    sv = self.s[t0, b, v]
                     u = cidx[b, e]
-                    r = pv - self.pos[b, u]
+                    r = self.pos[t0, b, v] - self.pos[t0, b, u]
                     dist = r.norm()
                     a1 = self.pconst[mv, self.mid[b, u]][1]
-                    if mode == 1:
-                        over = (sv + self.s[b, u]) * 0.75 - dist
+                    if ti.static(mode == 1):
+                        over = (sv + self.s[t0, b, u]) * 0.75 - dist
                         if over > 0:
-                            f += r * (1.0 / dist) * a1 * over
+                            self.fcol[t0, b, v] += r * (1.0 / dist) * a1 * over
                     else:
-                        over = (sv + self.s[b, u]) * 0.5 - dist
+                        over = (sv + self.s[t0, b, u]) * 0.5 - dist
                         if over > 0:
                             n = r * (1.0 / dist)
                             mi = self.vconst[mv][0]
                             mj = self.vconst[self.mid[b, u]][0]
                             mred = mi * mj / (mi + mj)
-                            vn = (self.vel[b, v] - self.vel[b, u]).dot(n)
-                            f += n * (a1 * over - zc * 2.0 * ti.sqrt(a1 * mred) * vn)
-                self.fcol[b, v] = f
+                            vn = (self.vel[t0, b, v] - self.vel[t0, b, u]).dot(n)
+                            self.fcol[t0, b, v] += n * (a1 * over
+                                                        - zc * 2.0 * ti.sqrt(a1 * mred) * vn)
 
     @ti.kernel
-    def _integrate(self, nvmax: ti.i32, dt: float, st: float, ct: float, drive: ti.i32,
-                   mode: ti.i32):
+    def _clear_contacts(self, t0: ti.i32):
+        for b, v in ti.ndrange(self.batch_size, self.NV):
+            self.fcol[t0, b, v] = ti.Vector([0.0, 0.0, 0.0])
+
+    @ti.kernel
+    def _integrate(self, t0: ti.i32, t1: ti.i32, nvmax: ti.i32, dt: float, st: float,
+                   ct: float, drive: ti.i32, mode: ti.template(), check: ti.template()):
         """Symplectic Euler per voxel (momentum first), angular damping, then the scale from t
         before this step's increment (Voxelyze's one-step actuation lag), fixed voxels reset.
-        st, ct: sin and cos of 2 pi t / T; sin(2 pi (t/T + phi)) = st cos(2 pi phi) + ct sin(..)."""
-        L = self.preset.voxel_size
-        zs = self.preset.global_damping
-        g = self.preset.gravity
-        mu = self.preset.viscosity
-        rhof = self.preset.fluid_density
-        cd = self.preset.drag_coefficient
-        floor = 1 if self.preset.floor else 0
-        fh = self.preset.floor_height
-        zc = self.preset.collision_damping
-        ud = self.preset.dynamic_friction
-        us = self.preset.static_friction
-        amp = self.preset.actuation_amplitude
-        lim2 = (self.preset.runaway_limit * L) ** 2
+        st, ct: sin and cos of 2 pi t / T; sin(2 pi (t/T + phi)) = st cos(2 pi phi) + ct sin(..).
+        Reads slot t0, writes slot t1; check = 0 leaves out the (non-differentiable) failure
+        test, for the adjoint pass."""
+        L = ti.static(self.preset.voxel_size)
+        zs = ti.static(self.preset.global_damping)
+        g = ti.static(self.preset.gravity)
+        mu = ti.static(self.preset.viscosity)
+        rhof = ti.static(self.preset.fluid_density)
+        cd = ti.static(self.preset.drag_coefficient)
+        floor = ti.static(1 if self.preset.floor else 0)
+        fh = ti.static(self.preset.floor_height)
+        zc = ti.static(self.preset.collision_damping)
+        ud = ti.static(self.preset.dynamic_friction)
+        us = ti.static(self.preset.static_friction)
+        amp = ti.static(self.preset.actuation_amplitude)
+        lim2 = ti.static((self.preset.runaway_limit * L) ** 2)
         for b, v in ti.ndrange(self.batch_size, nvmax):
             if v < self.nv[b] and self.status[b] == OK:
                 vc = self.vconst[self.mid[b, v]]
                 mass, imass, inert, iinert = vc[0], vc[1], vc[2], vc[3]
-                if self.fixed[b, v] == 1:
-                    self.mom[b, v] = ti.Vector([0.0, 0.0, 0.0])
-                    self.pos[b, v] = self.pos0[b, v]
-                    self.ang[b, v] = ti.Vector([0.0, 0.0, 0.0])
-                    self.q[b, v] = ti.Vector([1.0, 0.0, 0.0, 0.0])
-                else:
-                    vel = self.vel[b, v]
+                P = ti.Vector([0.0, 0.0, 0.0])
+                x = self.pos0[b, v]
+                H = ti.Vector([0.0, 0.0, 0.0])
+                qq = ti.Vector([1.0, 0.0, 0.0, 0.0])
+                if self.fixed[b, v] == 0:
+                    vel = self.vel[t0, b, v]
                     F = -zs * vel * vc[4]                      # slow damping to ground
                     bo = self.bond_of[b, v]
                     M = ti.Vector([0.0, 0.0, 0.0])
@@ -675,25 +735,25 @@ class VoxelBodyEngine(Engine):
                         if k >= 0:
                             # voxel 1 of the bonds in its + slots, voxel 2 of those in - slots
                             o = ti.static(0 if dd % 2 == 0 else 6)
-                            F += ti.Vector([self.fout[b, k][o], self.fout[b, k][o + 1],
-                                            self.fout[b, k][o + 2]])
-                            M -= ti.Vector([self.fout[b, k][o + 3], self.fout[b, k][o + 4],
-                                            self.fout[b, k][o + 5]])
-                    if mode != 0:
-                        F += self.fcol[b, v]
+                            F += ti.Vector([self.fout[t0, b, k][o], self.fout[t0, b, k][o + 1],
+                                            self.fout[t0, b, k][o + 2]])
+                            M -= ti.Vector([self.fout[t0, b, k][o + 3],
+                                            self.fout[t0, b, k][o + 4],
+                                            self.fout[t0, b, k][o + 5]])
+                    if ti.static(mode != 0):
+                        F += self.fcol[t0, b, v]
                     F[2] += -mass * g
                     if mu > 0 or rhof > 0:
-                        F += self._drag(b, v, vel, mu, rhof, cd)
+                        F += self._drag(t0, b, v, vel, mu, rhof, cd)
+                    P0 = self.mom[t0, b, v]
                     if floor == 1:
-                        F = self._floor(b, v, F, vel, dt, fh, zc, ud, us, vc)
-                    P = self.mom[b, v] + F * dt
-                    self.mom[b, v] = P
-                    self.pos[b, v] = self.pos[b, v] + P * (dt * imass)
-                    H = self.ang[b, v] + M * dt
+                        F, P0 = self._floor(t0, b, v, F, P0, vel, dt, fh, zc, ud, us, vc)
+                    P = P0 + F * dt
+                    x = self.pos[t0, b, v] + P * (dt * imass)
+                    H = self.ang[t0, b, v] + M * dt
                     H *= 1.0 - 10.0 * zs * iinert * vc[5] * dt
-                    self.ang[b, v] = H
                     w = H * iinert
-                    qq = self.q[b, v]
+                    qq = self.q[t0, b, v]
                     spin = 0.5 * qmul(ti.Vector([0.0, w[0], w[1], w[2]]), qq)
                     qq += spin * dt
                     ln = ti.sqrt(qq[1] * qq[1] + qq[2] * qq[2] + qq[3] * qq[3] + qq[0] * qq[0])
@@ -701,9 +761,12 @@ class VoxelBodyEngine(Engine):
                         qq *= 1.0 / ln
                     if qq[0] >= 1.0:
                         qq = ti.Vector([1.0, 0.0, 0.0, 0.0])
-                    self.q[b, v] = qq
+                self.mom[t1, b, v] = P
+                self.pos[t1, b, v] = x
+                self.ang[t1, b, v] = H
+                self.q[t1, b, v] = qq
                 # size from the drive at t before this step's increment
-                last = self.s[b, v]
+                last = self.s[t0, b, v]
                 cur = L
                 if vc[7] > 0 and drive == 1:
                     cp = self.phase[b, v]
@@ -712,27 +775,26 @@ class VoxelBodyEngine(Engine):
                     cur = last
                 if cur > last and cur > MAX_TEMP_FACT * L:
                     cur = last
-                self.s[b, v] = cur
-                self.vel[b, v] = self.mom[b, v] * imass
-                x = self.pos[b, v]
-                fin = is_finite(x.sum() + self.mom[b, v].sum() + self.ang[b, v].sum()
-                                + self.q[b, v].sum() + cur)
-                bad = 0
-                if not fin:
-                    bad = NONFINITE
-                elif (x - self.pos0[b, v]).norm_sqr() > lim2:
-                    bad = RUNAWAY
-                self.bad[b, v] = bad
+                self.s[t1, b, v] = cur
+                self.vel[t1, b, v] = P * imass
+                if ti.static(check):
+                    fin = is_finite(x.sum() + P.sum() + H.sum() + qq.sum() + cur)
+                    bad = 0
+                    if not fin:
+                        bad = NONFINITE
+                    elif (x - self.pos0[b, v]).norm_sqr() > lim2:
+                        bad = RUNAWAY
+                    self.bad[b, v] = bad
 
     @ti.func
-    def _drag(self, b, v, vel, mu, rhof, cd):
+    def _drag(self, t0, b, v, vel, mu, rhof, cd):
         """Fluid drag: on each exposed face moving into the fluid, 0.5 rho Cd s^2 v_n^2 along
         its normal, plus a viscous 3 pi mu s v share (exposed faces / 6) per voxel."""
         f = ti.Vector([0.0, 0.0, 0.0])
-        s = self.s[b, v]
+        s = self.s[t0, b, v]
         ex = self.exposed[b, v]
         nex = 0
-        qq = self.q[b, v]
+        qq = self.q[t0, b, v]
         for dd in ti.static(range(6)):
             if ex[dd] == 1:
                 nex += 1
@@ -746,10 +808,11 @@ class VoxelBodyEngine(Engine):
         return f
 
     @ti.func
-    def _floor(self, b, v, F, vel, dt, fh, zc, ud, us, vc):
+    def _floor(self, t0, b, v, F, P, vel, dt, fh, zc, ud, us, vc):
         """Penalty floor at z = fh with Voxelyze's friction rule (static when stopped and the
-        lateral force is below mu_s N; dynamic friction opposed to sliding otherwise)."""
-        pen = 0.5 * self.s[b, v] - (self.pos[b, v][2] - fh)
+        lateral force is below mu_s N; dynamic friction opposed to sliding otherwise).
+        Returns the force and the momentum P (lateral part zeroed when sliding stops)."""
+        pen = 0.5 * self.s[t0, b, v] - (self.pos[t0, b, v][2] - fh)
         stat = 0
         if pen > 0:
             k = vc[6] * self.preset.voxel_size
@@ -768,17 +831,17 @@ class VoxelBodyEngine(Engine):
                     ff[1] -= ti.sin(ang) * dfr
                 else:
                     stat = 1
-                    P = self.mom[b, v]
-                    self.mom[b, v] = ti.Vector([0.0, 0.0, P[2]])
+                    P = ti.Vector([0.0, 0.0, P[2]])
             F += ff
         if stat == 1:
             F[0] = 0.0
             F[1] = 0.0
         self.stat_fric[b, v] = stat
-        return F
+        return F, P
 
     @ti.kernel
-    def _pairs(self, trace: ti.template(), nvmax: ti.i32, t: float, sample: ti.i32):
+    def _pairs(self, trace: ti.template(), t1: ti.i32, nvmax: ti.i32, t: float,
+               sample: ti.i32):
         """Per pair, serially over its voxels: failure status, max speed, free-end sample."""
         for b in range(self.batch_size):
             if self.status[b] == OK:
@@ -792,10 +855,10 @@ class VoxelBodyEngine(Engine):
                         code = NONFINITE
                     elif bd == RUNAWAY and code == 0:
                         code = RUNAWAY
-                    vmax2 = ti.max(vmax2, self.vel[b, v].norm_sqr())
+                    vmax2 = ti.max(vmax2, self.vel[t1, b, v].norm_sqr())
                     w = self.few[b, v]
                     if w != 0:
-                        acc += w * self.pos[b, v]
+                        acc += w * self.pos[t1, b, v]
                         wsum += w
                 if code != 0:
                     self.status[b] = code

@@ -1,0 +1,173 @@
+"""Finite-difference check of the autodiff phase gradient (the `gradcheck` command).
+
+Central differences f(phi + h d) - f(phi - h d) / 2h through the plain forward Simulator (one
+batch holds every perturbed copy), along K random unit directions over the active voxels and
+along single voxels (the largest |gradient| ones plus random others).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .engines.base import sample_times
+from .errors import SoftbotError
+from .morphology import Morphology
+from .preset import Preset, load_preset
+from .simulator import Simulator
+
+
+def preset_with_steps(preset: Preset, steps: int | None, engine: str | None = None) -> Preset:
+    """The preset (optionally on another engine) cut to run exactly `steps` steps; the trace
+    interval shrinks if needed so that at least two samples fall in the run."""
+    p = preset.replace(engine=engine) if engine else preset
+    if not steps:
+        return p
+    if steps < 2:
+        raise SoftbotError(f"--steps must be at least 2, got {steps}")
+    dt = p.dt
+    if dt is None:           # the engine's rule depends on the preset's materials only
+        dt = Simulator(p).time_step([Morphology.block((2, 1, 1), material=1)])
+    total = (steps - 0.5) * dt
+    changes = {"duration": max(total - p.settle_time, 0.5 * dt)}
+    if total < p.settle_time:
+        changes["settle_time"] = 0.0
+        changes["duration"] = total
+    p = p.replace(**changes)
+    run = p.total_time - p.settle_time
+    if run < 2 * p.sample_interval:
+        p = p.replace(sample_interval=max(run / 4.0, dt))
+    n, _ = sample_times(dt, p.total_time, p.sample_interval, start=p.settle_time)
+    if n != steps:
+        raise SoftbotError(f"could not cut preset '{p.name}' to {steps} steps (got {n})")
+    return p
+
+
+def gradcheck(preset: Preset, morph: Morphology, phase: np.ndarray, rng: np.random.Generator,
+              directions: int = 4, voxels: int = 4, h: float = 1e-6, metric: str | None = None,
+              arch: str = "cpu") -> dict:
+    """Compare d fitness / d phase with central differences; returns a summary dict."""
+    from .grad import value_and_grad
+    metric = metric or preset.metric
+    phase = np.asarray(phase, dtype=np.float64)
+    fit, g = value_and_grad(preset, [morph], phase[None], metric=metric, arch=arch)
+    fit, g = float(fit[0]), g[0]
+    if not np.isfinite(fit):
+        raise SoftbotError(f"{morph.name}: the run failed (NaN fitness); no gradient to check")
+    act = morph.active
+    n_act = int(act.sum())
+    if n_act == 0:
+        raise SoftbotError(f"{morph.name}: no active voxel, the phase gradient is zero")
+    dirs = []
+    for _ in range(directions):
+        d = np.where(act, rng.standard_normal(morph.shape), 0.0)
+        dirs.append(("direction", d / np.linalg.norm(d)))
+    order = np.argsort(-np.abs(np.where(act, g, 0.0)).ravel())
+    idx = list(order[:max(voxels // 2, 1)])
+    rest = [i for i in np.flatnonzero(act.ravel()) if i not in idx]
+    if rest and voxels > len(idx):
+        idx += list(rng.choice(rest, size=min(voxels - len(idx), len(rest)), replace=False))
+    for i in idx[:voxels]:
+        d = np.zeros(morph.shape)
+        d.flat[i] = 1.0
+        dirs.append(("voxel", d))
+    batch = np.concatenate([[phase + h * d, phase - h * d] for _, d in dirs])
+    fpm = Simulator(preset, arch=arch).run([morph], batch).fitness(metric).reshape(-1, 2)
+    scale = float(np.abs(g).max())
+    rows, worst = [], 0.0
+    for (kind, d), (fp, fm) in zip(dirs, fpm):
+        ad = float((g * d).sum())
+        fd = float((fp - fm) / (2.0 * h))
+        # relative to the larger of the two; a single voxel's tiny derivative is measured
+        # against 1e-3 of the largest gradient entry (finite differences resolve no better)
+        den = max(abs(ad), abs(fd), 1e-3 * scale if kind == "voxel" else 0.0, 1e-300)
+        rel = abs(ad - fd) / den
+        worst = max(worst, rel)
+        row = {"kind": kind, "autodiff": ad, "finite_difference": fd, "rel_error": rel}
+        if kind == "voxel":
+            row["voxel"] = [int(c) for c in np.unravel_index(int(np.flatnonzero(d)[0]),
+                                                             morph.shape)]
+        rows.append(row)
+    return {"preset": preset.name, "engine": preset.engine, "morphology": morph.name,
+            "metric": metric, "fitness": fit, "h": h, "precision": preset.precision,
+            "directions": directions, "voxels": len(idx[:voxels]), "max_rel_error": worst,
+            "grad_max_abs": scale, "checks": rows}
+
+
+# ---- command line ------------------------------------------------------------------------------
+def add_arguments(ap, check: bool) -> None:
+    """Arguments of the gradcheck (check=True) and sensitivity subcommands."""
+    ap.add_argument("--morphology", required=True, help="set member name (catheter_2) or file")
+    ap.add_argument("--preset", default="paper", help="preset name or YAML file (default paper)")
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--phase", type=float, help="one phase offset (cycles) for every voxel")
+    g.add_argument("--phases", help=".npy array [nx, ny, nz] of phase offsets in cycles")
+    ap.add_argument("--engine", default=None, help="engine (default: the preset's)")
+    ap.add_argument("--steps", type=int, default=None, help="cut the run to N steps")
+    ap.add_argument("--metric", default=None, help="fitness metric (default: the preset's)")
+    ap.add_argument("--seed", type=int, default=0, help="random phases and directions")
+    ap.add_argument("--arch", default="cpu")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    if check:
+        ap.add_argument("--directions", type=int, default=4, help="random directions K")
+        ap.add_argument("--voxels", type=int, default=4, help="single-voxel checks")
+        ap.add_argument("--h", type=float, default=1e-6, help="finite-difference step [cycles]")
+        ap.add_argument("--out", default=None, help="also write a sensitivity map here")
+    else:
+        ap.add_argument("--out", required=True, help="output folder")
+
+
+def _setup(args):
+    from .library import load_morphology
+    preset = preset_with_steps(load_preset(args.preset), args.steps, args.engine)
+    morph = load_morphology(args.morphology)
+    rng = np.random.default_rng(args.seed)
+    if args.phases is not None:
+        try:
+            phase = np.load(args.phases, allow_pickle=False).astype(np.float64)
+        except (OSError, ValueError) as exc:
+            raise SoftbotError(f"{args.phases}: cannot read a .npy phase array: {exc}") from None
+        if phase.shape != morph.shape:
+            raise SoftbotError(f"{args.phases}: phase array has shape {phase.shape}, expected "
+                               f"{morph.shape}")
+    elif args.phase is not None:
+        phase = np.full(morph.shape, float(args.phase))
+    else:                        # random phases: no symmetry leaves a rotation exactly zero
+        phase = rng.random(morph.shape)
+    return preset, morph, phase, rng
+
+
+def gradcheck_command(args) -> int:
+    import json
+    if args.directions < 0 or args.voxels < 0 or args.directions + args.voxels == 0:
+        raise SoftbotError("--directions and --voxels must be >= 0, not both 0")
+    if not args.h > 0:
+        raise SoftbotError(f"--h must be positive, got {args.h}")
+    preset, morph, phase, rng = _setup(args)
+    res = gradcheck(preset, morph, phase, rng, directions=args.directions,
+                    voxels=args.voxels, h=args.h, metric=args.metric, arch=args.arch)
+    if args.out:
+        from .sensitivity import sensitivity_map
+        res["sensitivity"] = sensitivity_map(preset, morph, phase, args.out, args.metric,
+                                             args.arch)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"{res['morphology']}, preset {res['preset']} ({res['engine']}, "
+              f"{res['precision']}), {res['metric']} = {res['fitness'] * 1e3:+.6f} mm, "
+              f"h = {res['h']:g} cycles")
+        for r in res["checks"]:
+            where = f" {tuple(r['voxel'])}" if r["kind"] == "voxel" else ""
+            print(f"  {r['kind']:9s}{where:14s} autodiff {r['autodiff']:+.9e}  "
+                  f"central diff {r['finite_difference']:+.9e}  rel {r['rel_error']:.2e}")
+        print(f"worst relative error {res['max_rel_error']:.3e}")
+    return 0
+
+
+def sensitivity_command(args) -> int:
+    import json
+    from .sensitivity import sensitivity_map
+    preset, morph, phase, _ = _setup(args)
+    res = sensitivity_map(preset, morph, phase, args.out, args.metric, args.arch)
+    print(json.dumps(res) if args.json else
+          f"{res['morphology']}: {res['metric']} = {res['fitness'] * 1e3:+.4f} mm, "
+          f"|grad| max {res['grad_max_abs'] * 1e3:.4g} mm/cycle -> {args.out}")
+    return 0
