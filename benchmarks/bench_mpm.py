@@ -10,7 +10,6 @@ measured in the same process, one after the other (quote the ratio; the machine 
 """
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Dict, Literal
 
-from taichi_softbot.dataconf import apply_overrides, from_dict, load_yaml, to_dict
+from taichi_softbot.dataconf import apply_overrides, from_dict, load_yaml, set_path, to_dict
 from taichi_softbot.errors import ConfigError
 
 SECTIONS = ("run", "algorithm", "decoder", "preset_overrides")
@@ -218,17 +218,7 @@ def resolve_config(data: dict) -> ResolvedRun:
 
 def set_key(data: dict, dotted: str, value) -> dict:
     """data[a][b] = value for dotted key 'a.b' (in place)."""
-    *path, last = dotted.split(".")
-    node = data
-    for p in path:
-        nxt = node.get(p)
-        if nxt is None:
-            nxt = node[p] = {}
-        if not isinstance(nxt, dict):
-            raise ConfigError(f"'{p}' is not a section (setting '{dotted}')")
-        node = nxt
-    node[last] = value
-    return data
+    return set_path(data, dotted.split("."), value, ConfigError, what=f"setting '{dotted}'")
 
 
 def load_run_config(path=None, overrides=(), values: dict | None = None) -> dict:

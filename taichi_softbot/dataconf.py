@@ -32,12 +32,6 @@ def load_yaml(path, err=ConfigError) -> dict:
     return data
 
 
-def _type_name(tp) -> str:
-    if get_origin(tp) is Literal:
-        return " | ".join(repr(a) for a in get_args(tp))
-    return getattr(tp, "__name__", str(tp).replace("typing.", ""))
-
-
 def _coerce(value: Any, tp, key: str, err):
     """Check (and gently convert: int -> float, list -> tuple) `value` against type `tp`."""
     origin = get_origin(tp)
@@ -162,17 +156,19 @@ def apply_overrides(data: dict, overrides, err=ConfigError) -> dict:
     out = copy.deepcopy(data)
     for text in overrides or ():
         path, value = parse_override(text, err)
-        node = out
-        for p in path[:-1]:
-            nxt = node.get(p)
-            if nxt is None:
-                nxt = node[p] = {}
-            if not isinstance(nxt, dict):
-                raise err(f"override '{text}': '{p}' is not a section")
-            node = nxt
-        node[path[-1]] = value
+        set_path(out, path, value, err, what=f"override '{text}'")
     return out
 
 
-def type_name(tp) -> str:
-    return _type_name(tp)
+def set_path(data: dict, path: list[str], value, err=ConfigError, what: str = "") -> dict:
+    """data[p0][p1]... = value, creating missing sections (in place)."""
+    node = data
+    for p in path[:-1]:
+        nxt = node.get(p)
+        if nxt is None:
+            nxt = node[p] = {}
+        if not isinstance(nxt, dict):
+            raise err(f"{what or '.'.join(path)}: '{p}' is not a section")
+        node = nxt
+    node[path[-1]] = value
+    return data

@@ -342,7 +342,7 @@ def main(args) -> int:
                         f"{', '.join(names)}")
     if name not in morphs:
         raise ShowError(f"{champ_path}: morphology '{name}' not found"
-                        + (f" in the run's SAM set" if run else
+                        + (" in the run's SAM set" if run else
                            " in the library (no config.yaml next to the champion)"))
     m = morphs[name]
     phases = np.asarray(rec["phases"][name], dtype=np.float64)

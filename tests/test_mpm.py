@@ -23,7 +23,6 @@ def engine(p, batch_size, canvas, **opts):
 def batch_of(mats, fixed=None, phases=None, free_end=None):
     """A BatchInput by hand (allows a free-floating body, which Simulator.prepare refuses)."""
     mats = np.asarray(mats, dtype=np.uint8)
-    B = mats.shape[0]
     if fixed is None:
         fixed = np.zeros(mats.shape, bool)
         fixed[:, 0] = True

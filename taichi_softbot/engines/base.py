@@ -82,3 +82,28 @@ def sample_times(dt: float, total_time: float, interval: float, start: float = 0
         if t > total_time + eps:
             break
     return steps, out
+
+
+class SteppedEngine(Engine):
+    """An engine advanced in whole steps between trace samples.
+
+    Subclasses provide `reset(batch) -> dt` (load the batch, state at rest), `advance(n)` (n more
+    steps, counted in `n_done`), and the fields `trace_now` [B, 3] (free end now), `status` [B]
+    and `fail_step` [B]. The steps after the last sample change no sample and are not run.
+    """
+
+    def run(self, batch: BatchInput) -> RawResult:
+        p = self.preset
+        dt = self.reset(batch)
+        steps, samples = sample_times(dt, p.total_time, p.sample_interval, start=p.settle_time)
+        trace = np.empty((self.batch_size, len(samples), 4))
+        for si, n_s in enumerate(samples):
+            self.advance(n_s - self.n_done)
+            trace[:, si, 0] = n_s * dt
+            trace[:, si, 1:] = self.trace_now.to_numpy()
+        status = self.status.to_numpy().astype(np.int64)
+        fstep = self.fail_step.to_numpy()
+        fail_time = np.where(status != OK, fstep * dt, np.nan)
+        for b in np.flatnonzero(status != OK):
+            trace[b, np.array(samples) >= fstep[b], 1:] = np.nan
+        return RawResult(trace=trace, status=status, fail_time=fail_time, dt=dt, steps=steps)

@@ -16,7 +16,7 @@ import taichi as ti
 
 from ..errors import SimulationError
 from . import ENGINES
-from .base import NONFINITE, OK, RUNAWAY, BatchInput, Engine, RawResult, sample_times
+from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine
 from .lattice import BODY_DIRS, EDGE_DIRS, FACE_DIRS, build_lattice, contact_candidates, stable_dt
 
 # per-node parameters (rates per unit mass; see _pack): 1/m, ground + linear drag rate,
@@ -28,7 +28,7 @@ COLLISION_RADIUS = 2.5   # voxel edges: rest centre distance of the listed colli
 
 @ENGINES.register("mass_spring")
 @ti.data_oriented
-class MassSpringEngine(Engine):
+class MassSpringEngine(SteppedEngine):
     """B lattices of one canvas in one set of Taichi fields, sized for the full canvas."""
 
     name = "mass_spring"
@@ -354,25 +354,6 @@ class MassSpringEngine(Engine):
                       (p.runaway_limit * p.voxel_size) ** 2, p.static_friction,
                       p.dynamic_friction, p.floor_height)
         self.n_done += n_steps
-
-    # -- run ---------------------------------------------------------------------------------
-    def run(self, batch: BatchInput) -> RawResult:
-        p = self.preset
-        dt = self.reset(batch)
-        steps, samples = sample_times(dt, p.total_time, p.sample_interval, start=p.settle_time)
-        B = self.batch_size
-        trace = np.empty((B, len(samples), 4))
-        for si, n_s in enumerate(samples):
-            self.advance(n_s - self.n_done)
-            trace[:, si, 0] = n_s * dt
-            trace[:, si, 1:] = self.trace_now.to_numpy()
-        # the steps after the last sample would change no trace sample: not run
-        status = self.status.to_numpy().astype(np.int64)
-        fstep = self.fail_step.to_numpy()
-        fail_time = np.where(status != OK, fstep * dt, np.nan)
-        for b in np.flatnonzero(status != OK):
-            trace[b, np.array(samples) >= fstep[b], 1:] = np.nan
-        return RawResult(trace=trace, status=status, fail_time=fail_time, dt=dt, steps=steps)
 
     # -- diagnostics -------------------------------------------------------------------------
     @ti.kernel

@@ -22,7 +22,7 @@ import taichi as ti
 from ..errors import SimulationError
 from ..materials import material
 from . import ENGINES
-from .base import NONFINITE, OK, RUNAWAY, BatchInput, Engine, RawResult, sample_times
+from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine
 from .mpm_fluid import TAIT_GAMMA, bulk_modulus, fluid_particles, viscous_dt_limit
 
 # per-particle material record: mu, lambda (solid) or mu_f, K (fluid); kind; drag rate 1/s
@@ -62,7 +62,7 @@ def exposed_faces(filled: np.ndarray) -> np.ndarray:
 
 @ENGINES.register("mpm")
 @ti.data_oriented
-class MPMEngine(Engine):
+class MPMEngine(SteppedEngine):
     """B particle sets and B background grids of one canvas in one set of Taichi fields."""
 
     name = "mpm"
@@ -620,24 +620,6 @@ class MPMEngine(Engine):
         """loss += sum over pairs of the free end's coordinate `axis` now (0 x, 1 y, 2 z), for
         ti.ad.Tape (tape_steps > 0); the Tape zeroes loss before its block."""
         self._tip_loss(self._frames(self.n_done)[0], axis)
-
-    # -- run ---------------------------------------------------------------------------------
-    def run(self, batch: BatchInput) -> RawResult:
-        p = self.preset
-        dt = self.reset(batch)
-        steps, samples = sample_times(dt, p.total_time, p.sample_interval, start=p.settle_time)
-        B = self.batch_size
-        trace = np.empty((B, len(samples), 4))
-        for si, n_s in enumerate(samples):
-            self.advance(n_s - self.n_done)
-            trace[:, si, 0] = n_s * dt
-            trace[:, si, 1:] = self.trace_now.to_numpy()
-        status = self.status.to_numpy().astype(np.int64)
-        fstep = self.fail_step.to_numpy()
-        fail_time = np.where(status != OK, fstep * dt, np.nan)
-        for b in np.flatnonzero(status != OK):
-            trace[b, np.array(samples) >= fstep[b], 1:] = np.nan
-        return RawResult(trace=trace, status=status, fail_time=fail_time, dt=dt, steps=steps)
 
     # -- diagnostics -------------------------------------------------------------------------
     def free_end(self) -> np.ndarray:
