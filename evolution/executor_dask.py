@@ -22,7 +22,7 @@ from taichi_softbot.errors import ConfigError, SimulationError
 from .evaluate import EvaluationResult, EvaluationTask
 from .executor_processes import (available_cores, evaluate_slice, join_slices, padded_slices,
                                  threads_per_worker)
-from .executors import Executor
+from .executors import Executor, check_counts
 from .registry import EXECUTORS
 
 INSTALL_HINT = "pip install .[dask]  (or: pip install 'dask[distributed]')"
@@ -51,12 +51,8 @@ class DaskOptions:
     dashboard: str | None = None    # LocalCluster dashboard address (":8787"); null: a free port
 
     def check(self):
-        for k in ("workers", "slices", "max_pairs"):
-            v = getattr(self, k)
-            if v is not None and v < 1:
-                raise ConfigError(f"run.executor_options.{k} must be >= 1 or null, got {v}")
-        if self.retries < 0:
-            raise ConfigError(f"run.executor_options.retries must be >= 0, got {self.retries}")
+        check_counts(self, positive=("workers", "slices", "max_pairs"),
+                     non_negative=("retries",))
         if not self.timeout_s > 0:
             raise ConfigError(f"run.executor_options.timeout_s must be > 0, got {self.timeout_s}")
         if self.scheduler is not None and self.workers is not None:

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from taichi_softbot.errors import ConfigError, SimulationError
+from taichi_softbot.errors import SimulationError
 
 from .evaluate import EvaluationResult, EvaluationTask, evaluate_task, worker_simulator
-from .executors import Executor
+from .executors import Executor, check_counts
 from .registry import EXECUTORS
 
 # Test hook, off unless set: a folder. The one worker that claims the file <folder>/crash (by
@@ -146,15 +146,7 @@ class ProcessesOptions:
     max_restarts: int = 3           # pool rebuilds within one generation before giving up
 
     def check(self):
-        if self.workers is not None and self.workers < 1:
-            raise ConfigError(f"run.executor_options.workers must be >= 1 or null, "
-                              f"got {self.workers}")
-        if self.max_pairs is not None and self.max_pairs < 1:
-            raise ConfigError(f"run.executor_options.max_pairs must be >= 1 or null, "
-                              f"got {self.max_pairs}")
-        if self.max_restarts < 0:
-            raise ConfigError(f"run.executor_options.max_restarts must be >= 0, "
-                              f"got {self.max_restarts}")
+        check_counts(self, positive=("workers", "max_pairs"), non_negative=("max_restarts",))
 
 
 @EXECUTORS.register("processes")

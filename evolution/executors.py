@@ -52,6 +52,18 @@ class Executor(ABC):
         self.close()
 
 
+def check_counts(options, positive=(), non_negative=()) -> None:
+    """One-line errors for executor options that must be >= 1 (or null) or >= 0."""
+    for k in positive:
+        v = getattr(options, k)
+        if v is not None and v < 1:
+            raise ConfigError(f"run.executor_options.{k} must be >= 1 or null, got {v}")
+    for k in non_negative:
+        v = getattr(options, k)
+        if v < 0:
+            raise ConfigError(f"run.executor_options.{k} must be >= 0, got {v}")
+
+
 @dataclass
 class LocalOptions:
     # Most (controller, morphology) pairs per simulator call; null: the whole population in one
@@ -59,9 +71,7 @@ class LocalOptions:
     max_pairs: int | None = None
 
     def check(self):
-        if self.max_pairs is not None and self.max_pairs < 1:
-            raise ConfigError(f"run.executor_options.max_pairs must be >= 1 or null, "
-                              f"got {self.max_pairs}")
+        check_counts(self, positive=("max_pairs",))
 
 
 @EXECUTORS.register("local")

@@ -65,14 +65,18 @@ def performance_figure(panels: dict, title: str, stem: Path) -> list[Path]:
         for i, (label, curve) in enumerate(curves.items()):
             _band(ax, label, curve, color_of(label, i))
         ax.set_title(ptitle, fontsize=10)
-        ax.set_xlabel("generation")
-        ax.set_ylabel("best-so-far fitness dz [mm]")
-        ax.grid(alpha=0.3)
-        if curves:
-            ax.legend(fontsize=8)
+        _style_curves(ax, bool(curves))
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return save(fig, stem)
+
+
+def _style_curves(ax, legend: bool) -> None:
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best-so-far fitness dz [mm]")
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(fontsize=8)
 
 
 def closeup_figure(curves: dict, last: int, title: str, stem: Path) -> list[Path]:
@@ -88,11 +92,7 @@ def closeup_figure(curves: dict, last: int, title: str, stem: Path) -> list[Path
     a.set_title("all generations", fontsize=10)
     b.set_title(f"last {min(last, gmax + 1)} generations", fontsize=10)
     for ax in (a, b):
-        ax.set_xlabel("generation")
-        ax.set_ylabel("best-so-far fitness dz [mm]")
-        ax.grid(alpha=0.3)
-        if curves:
-            ax.legend(fontsize=8)
+        _style_curves(ax, bool(curves))
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return save(fig, stem)
