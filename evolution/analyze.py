@@ -457,26 +457,21 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
     dicts = exp.dictionaries or [None]
     final_rows, test_rows, dunn_rows, paired_rows = [], [], [], []
     for g in exp.groups:
-        panels = {}
-        for d in dicts:
-            sel = [r for r in exp.runs if r.group == g and (d is None or r.dict in (d, "none"))]
-            curves = {}
-            for a in exp.algorithms:
-                rs = [r for r in sel if r.algo == a]
-                if rs:
-                    curves[a] = _curve(rs, G)
-            panels[f"{g}, {d or 'all'}"] = curves
+        # runs of each (dictionary, algorithm) cell of this group; the sga runs ("none") join
+        # every dictionary's panel
+        cells = {d: {a: rs for a in exp.algorithms
+                     if (rs := [r for r in exp.runs if r.group == g and r.algo == a
+                                and (d is None or r.dict in (d, "none"))])}
+                 for d in dicts}
+        panels = {f"{g}, {d or 'all'}": {a: _curve(rs, G) for a, rs in cells[d].items()}
+                  for d in dicts}
         w(f"### Group {g}", "")
         w.figure(F.performance_figure(panels, f"Performance, SAM group {g}",
                                       out / "figures" / f"performance_{g}"),
                  f"Mean best-so-far fitness with 95% band, group {g}, one panel per dictionary")
         for d in dicts:
-            sel = [r for r in exp.runs if r.group == g and (d is None or r.dict in (d, "none"))]
-            finals = {}
-            for a in exp.algorithms:
-                rs = [r for r in sel if r.algo == a]
-                if rs:
-                    finals[a] = [r.final for r in rs if r.status == "done"]
+            finals = {a: [r.final for r in rs if r.status == "done"]
+                      for a, rs in cells[d].items()}
             cell = f"{g}/{d or 'all'}"
             rows_md = []
             for a, vals in finals.items():
