@@ -477,7 +477,7 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
             for a, vals in finals.items():
                 ds = S.describe(vals)
                 W, pw = S.shapiro(vals)
-                n_exp = len([r for r in sel if r.algo == a])
+                n_exp = len(cells[d].get(a, []))
                 final_rows.append({"group": g, "dict": d or "", "algo": a, "n": ds["n"],
                                    "n_runs": n_exp, **{k: ds[k] for k in
                                    ("mean", "sd", "median", "min", "max", "ci95")},
