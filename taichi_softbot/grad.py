@@ -4,7 +4,7 @@ through the engine's own kernels; see docs/gradients.md).
     fit, g = value_and_grad("paper", morphologies, phases)     # phases [B, nx, ny, nz], cycles
     # fit [B] in m, g [B, nx, ny, nz] in m per cycle (0 on passive and empty cells)
 
-Supported engines: voxel_body (presets paper, paper-clean and any voxel_body preset).
+Engines with a gradient: GRADIENT_RUNNERS below (one runner module per engine).
 """
 from __future__ import annotations
 
@@ -81,11 +81,38 @@ def _simulator(preset: Preset, arch: str) -> Simulator:
     return _SIMS[key]
 
 
+# engine name -> "module:class" of its gradient runner. A runner is built as
+# Runner(preset, batch_size, canvas, steps, segment) and has
+# value_and_grad(batch, trace_grad) -> (fitness [B], d fitness / d phase [B, nx, ny, nz],
+# trace [B, S, 4], status [B]) and field_bytes() -> bytes of its Taichi fields.
+GRADIENT_RUNNERS = {
+    "voxel_body": "taichi_softbot.grad_voxel_body:VoxelBodyGradient",
+    "mass_spring": "taichi_softbot.grad_mass_spring:MassSpringGradient",
+    "mpm": "taichi_softbot.grad_mpm:MPMGradient",
+}
+
+
+def _runner_class(preset: Preset, engine: str):
+    import importlib
+
+    spec = GRADIENT_RUNNERS.get(engine)
+    cls = None
+    if spec is not None:
+        mod, _, name = spec.partition(":")
+        try:
+            cls = getattr(importlib.import_module(mod), name)
+        except (ImportError, AttributeError):
+            cls = None
+    if cls is None:
+        have = [e for e, s in GRADIENT_RUNNERS.items()
+                if importlib.util.find_spec(s.partition(":")[0]) is not None]
+        raise GradientError(f"preset '{preset.name}': no gradient for the '{engine}' engine; "
+                            f"engines with gradients: {', '.join(have)}")
+    return cls
+
+
 def _runner(preset: Preset, sim: Simulator, batch, segment):
-    from .grad_voxel_body import VoxelBodyGradient
-    if sim.engine_name != "voxel_body":
-        raise GradientError(f"preset '{preset.name}': gradients are implemented for the "
-                            f"voxel_body engine, not '{sim.engine_name}'")
+    cls = _runner_class(preset, sim.engine_name)
     gen = backend.init(sim.arch, preset.precision, sim.threads)
     eng_dt = sim._engine(batch.batch_size, batch.canvas).time_step(batch)
     steps, _ = sample_times(eng_dt, preset.total_time, preset.sample_interval,
@@ -93,7 +120,7 @@ def _runner(preset: Preset, sim: Simulator, batch, segment):
     key = (gen, repr(preset), batch.batch_size, tuple(batch.canvas), steps, segment)
     if key not in _CACHE:
         _CACHE.clear() if len(_CACHE) > 8 else None
-        _CACHE[key] = VoxelBodyGradient(preset, batch.batch_size, batch.canvas, steps, segment)
+        _CACHE[key] = cls(preset, batch.batch_size, batch.canvas, steps, segment)
     return _CACHE[key]
 
 

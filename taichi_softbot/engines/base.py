@@ -64,6 +64,19 @@ class Engine(ABC):
         that blows up (that pair's status says so, the others are unaffected)."""
 
 
+def pair_loop_spread() -> int:
+    """Iterations per pair of a kernel's outer loop when each pair is one serial task.
+
+    Taichi's CPU backend cuts an outer range-for into one contiguous block per thread, but never
+    into blocks of fewer than 512 iterations (make_cpu_multithreaded_range_for), so a loop over
+    B < 1024 pairs would run on one thread. Looping over B * 512 indices and working on every
+    512th spreads the pairs evenly over the threads; on GPUs each index is a thread, so 1.
+    """
+    import taichi as ti
+
+    return 512 if ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64) else 1
+
+
 def sample_times(dt: float, total_time: float, interval: float, start: float = 0.0):
     """Step count and the steps after which a trace sample is taken (Voxelyze's rule).
 

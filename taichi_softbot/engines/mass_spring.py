@@ -16,7 +16,7 @@ import taichi as ti
 
 from ..errors import SimulationError
 from . import ENGINES
-from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine
+from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, pair_loop_spread
 from .lattice import BODY_DIRS, EDGE_DIRS, FACE_DIRS, build_lattice, contact_candidates, stable_dt
 
 # per-node parameters (rates per unit mass; see _pack): 1/m, ground + linear drag rate,
@@ -89,6 +89,7 @@ class MassSpringEngine(SteppedEngine):
         # compile-time switches of the step kernel
         self._floor = bool(p.floor)
         self._quad_drag = p.fluid_density > 0 and p.drag_coefficient > 0
+        self._spread = pair_loop_spread()
         self.dt = None
         self.n_done = 0
 
@@ -333,9 +334,11 @@ class MassSpringEngine(SteppedEngine):
     @ti.kernel
     def _advance(self, n0: ti.i32, n1: ti.i32, dt: float, settle: float, omega: float, g: float,
                  lim2: float, mu_s: float, mu_d: float, floor_z: float):
-        # one task per pair; its steps n0..n1-1 run serially inside (ti.loop_config: grain 1)
-        ti.loop_config(block_dim=1)
-        for b in range(self.batch_size):
+        # one task per pair (see base.pair_loop_spread); its steps n0..n1-1 run serially inside
+        for k in range(self.batch_size * ti.static(self._spread)):
+            if k % ti.static(self._spread) != 0:
+                continue
+            b = k // ti.static(self._spread)
             for n in range(n0, n1):
                 if self.status[b] == OK:
                     self._step(b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z)

@@ -22,7 +22,7 @@ import taichi as ti
 from ..errors import SimulationError
 from ..materials import material
 from . import ENGINES
-from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine
+from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, pair_loop_spread
 from .mpm_fluid import TAIT_GAMMA, bulk_modulus, fluid_particles, viscous_dt_limit
 
 # per-particle material record: mu, lambda (solid) or mu_f, K (fluid); kind; drag rate 1/s
@@ -152,6 +152,7 @@ class MPMEngine(SteppedEngine):
         self.trace_now = ti.Vector.field(3, float, shape=B)
         self.loss = ti.field(float, shape=(), needs_grad=ad)
         self._ad = ad
+        self._spread = pair_loop_spread()   # see base.pair_loop_spread
         self._floor = bool(p.floor)
         self.dt = None
         self.n_done = 0
@@ -385,9 +386,9 @@ class MPMEngine(SteppedEngine):
         else:
             # one task per pair, its particles in order: no atomics, a fixed summation order;
             # it also records the box of touched nodes for the grid update
-            ti.loop_config(block_dim=1)
-            for b in range(self.batch_size):
-                if self.status[b] == OK:
+            for k in range(self.batch_size * ti.static(self._spread)):
+                b = k // ti.static(self._spread)
+                if k % ti.static(self._spread) == 0 and self.status[b] == OK:
                     sn, cs = self._drive(n, dt, settle, omega)
                     lo = ti.Vector([self.G[0], self.G[1], self.G[2]])
                     hi = ti.Vector([0, 0, 0])
@@ -438,9 +439,9 @@ class MPMEngine(SteppedEngine):
                     self._grid_node(b, i, j, k, dt, g, mu_s, mu_d, floor_z)
         else:
             # one task per pair over the nodes its particles touched (bbox from P2G)
-            ti.loop_config(block_dim=1)
-            for b in range(self.batch_size):
-                if self.status[b] == OK:
+            for k in range(self.batch_size * ti.static(self._spread)):
+                b = k // ti.static(self._spread)
+                if k % ti.static(self._spread) == 0 and self.status[b] == OK:
                     bb = self.bbox[b]
                     for i, j, k in ti.ndrange((bb[0], bb[3]), (bb[1], bb[4]), (bb[2], bb[5])):
                         self._grid_node(b, i, j, k, dt, g, mu_s, mu_d, floor_z)
