@@ -291,13 +291,17 @@ class VoxelBodyEngine(Engine):
         self.fcol = ti.field(vec3, shape=(T, B, NV), needs_grad=g)  # contact force of step t0
         self.bad = ti.field(ti.i32, shape=(B, NV))
         self.stat_fric = ti.field(ti.i32, shape=(B, NV))
-        # per bond
+        # per bond. A forward run keeps one slot of the bond arrays, updated in place (each
+        # bond's own thread reads then writes its element, so this is safe and halves the
+        # largest arrays and their memory traffic); the adjoint needs every slot.
+        self._bond_slots = bool(g)
+        TB = T if g else 1
         self.bv = ti.Vector.field(3, ti.i32, shape=(B, NB))  # v1, v2, axis
-        self.small = ti.field(ti.i32, shape=(T, B, NB))
+        self.small = ti.field(ti.i32, shape=(TB, B, NB))
         # last local (delta, theta1, theta2) of each bond, for its dashpots
-        self.last = ti.Vector.field(9, real, shape=(T, B, NB), needs_grad=g)
+        self.last = ti.Vector.field(9, real, shape=(TB, B, NB), needs_grad=g)
         # world-frame (F1, M1, F2, M2): force and bond moment at voxel 1, then at voxel 2
-        self.fout = ti.Vector.field(12, real, shape=(T, B, NB), needs_grad=g)
+        self.fout = ti.Vector.field(12, real, shape=(TB, B, NB), needs_grad=g)
         # tables per material
         self.pconst = ti.Vector.field(N_CONST, real, shape=(256, 256))
         self.vconst = ti.Vector.field(8, real, shape=256)
@@ -560,10 +564,14 @@ class VoxelBodyEngine(Engine):
     @ti.kernel
     def _bonds(self, t0: ti.i32, t1: ti.i32, nbmax: ti.i32, dti: float, first: ti.i32):
         """Beam forces and moments of every bond from the state at the start of the step (slot
-        t0); the small-angle flag and the dashpots' last local quantities go to slot t1."""
+        t0); the small-angle flag and the dashpots' last local quantities go to slot t1 (to the
+        one bond slot, in place, in a forward run)."""
         L = ti.static(self.preset.voxel_size)
         bz = ti.static(0.5 * self.preset.bond_damping)
         for b, k in ti.ndrange(self.batch_size, nbmax):
+            u0, u1 = t0, t1                        # slots of the bond arrays
+            if ti.static(not self._bond_slots):
+                u0, u1 = 0, 0
             if k < self.nb[b] and self.status[b] == OK:
                 v1 = self.bv[b, k][0]
                 v2 = self.bv[b, k][1]
@@ -575,7 +583,7 @@ class VoxelBodyEngine(Engine):
                 d = R1.transpose() @ rel               # q1^-1 (p2 - p1)
                 qr = qmul(qconj(q1), q2)
                 l0 = (self.s[t0, b, v1] + self.s[t0, b, v2]) * 0.5
-                small = self.small[t0, b, k]
+                small = self.small[u0, b, k]
                 changed = 0
                 # bend (|dy| + |dz|) / dx and extension dx / l0 against the switch thresholds;
                 # for dx > 0 compared without dividing (l0 > 0 always)
@@ -624,7 +632,7 @@ class VoxelBodyEngine(Engine):
                 if changed == 0:
                     if first == 0:
                         # dashpots on backward differences of the bond's own local quantities
-                        la = self.last[t0, b, k]
+                        la = self.last[u0, b, k]
                         rv = (ti.Vector([la[0], la[1], la[2]]) * -1.0 + p2) * dti
                         w1 = (ti.Vector([la[3], la[4], la[5]]) * -1.0 + th1) * dti
                         w2 = (ti.Vector([la[6], la[7], la[8]]) * -1.0 + th2) * dti
@@ -641,11 +649,11 @@ class VoxelBodyEngine(Engine):
                         M2 += 0.5 * bz * ti.Vector([c[13] * (w2[0] - w1[0]),
                                                     c[11] * rv[2] + c[15] * (w1[1] + 2.0 * w2[1]),
                                                     -c[11] * rv[1] + c[15] * (w1[2] + 2.0 * w2[2])])
-                    self.last[t1, b, k] = ti.Vector([p2[0], p2[1], p2[2], th1[0], th1[1],
+                    self.last[u1, b, k] = ti.Vector([p2[0], p2[1], p2[2], th1[0], th1[1],
                                                      th1[2], th2[0], th2[1], th2[2]])
                 else:                                 # a switch keeps the old quantities
-                    self.last[t1, b, k] = self.last[t0, b, k]
-                self.small[t1, b, k] = small
+                    self.last[u1, b, k] = self.last[u0, b, k]
+                self.small[u1, b, k] = small
                 # back to world axes: undo the alignment, voxel 1's rotation, the permutation
                 if small == 0:
                     R1 = R1 @ rot_matrix(qa).transpose()
@@ -655,7 +663,7 @@ class VoxelBodyEngine(Engine):
                     f2w = to_orig(ax, R1 @ F2)
                 m1w = to_orig(ax, R1 @ M1)
                 m2w = to_orig(ax, R1 @ M2)
-                self.fout[t0, b, k] = ti.Vector([f1w[0], f1w[1], f1w[2], m1w[0], m1w[1], m1w[2],
+                self.fout[u0, b, k] = ti.Vector([f1w[0], f1w[1], f1w[2], m1w[0], m1w[1], m1w[2],
                                              f2w[0], f2w[1], f2w[2], m2w[0], m2w[1], m2w[2]])
 
     @ti.kernel
@@ -718,6 +726,9 @@ class VoxelBodyEngine(Engine):
         amp = ti.static(self.preset.actuation_amplitude)
         lim2 = ti.static((self.preset.runaway_limit * L) ** 2)
         for b, v in ti.ndrange(self.batch_size, nvmax):
+            u0 = t0                                # slot of the bond arrays (see __init__)
+            if ti.static(not self._bond_slots):
+                u0 = 0
             if v < self.nv[b] and self.status[b] == OK:
                 vc = self.vconst[self.mid[b, v]]
                 mass, imass, inert, iinert = vc[0], vc[1], vc[2], vc[3]
@@ -735,11 +746,11 @@ class VoxelBodyEngine(Engine):
                         if k >= 0:
                             # voxel 1 of the bonds in its + slots, voxel 2 of those in - slots
                             o = ti.static(0 if dd % 2 == 0 else 6)
-                            F += ti.Vector([self.fout[t0, b, k][o], self.fout[t0, b, k][o + 1],
-                                            self.fout[t0, b, k][o + 2]])
-                            M -= ti.Vector([self.fout[t0, b, k][o + 3],
-                                            self.fout[t0, b, k][o + 4],
-                                            self.fout[t0, b, k][o + 5]])
+                            F += ti.Vector([self.fout[u0, b, k][o], self.fout[u0, b, k][o + 1],
+                                            self.fout[u0, b, k][o + 2]])
+                            M -= ti.Vector([self.fout[u0, b, k][o + 3],
+                                            self.fout[u0, b, k][o + 4],
+                                            self.fout[u0, b, k][o + 5]])
                     if ti.static(mode != 0):
                         F += self.fcol[t0, b, v]
                     F[2] += -mass * g

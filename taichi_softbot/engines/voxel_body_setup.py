@@ -6,7 +6,7 @@ Voxels are listed in Voxelyze's simulation order: flat canvas index x + nx*(y + 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -34,10 +34,23 @@ class MorphSetup:
     exposed: np.ndarray     # int32 [nv, 6]: 1 where the face neighbour cell is empty (drag)
     near_keys: np.ndarray   # int64 sorted keys i*nv+j (i<j) of pairs within NEARBY_HOPS hops
     bonded_keys: np.ndarray  # int64 sorted keys of directly bonded pairs (contact mode)
+    _tables: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def nb(self) -> int:
         return len(self.bonds)
+
+    def excluded(self, mode: str) -> np.ndarray:
+        """bool [nv, nv], True at (i, j), i < j, for pairs never in each other's contact list
+        (envelope: within NEARBY_HOPS hops; contact: bonded); built once, for O(1) lookups
+        in the contact-list rebuilds."""
+        t = self._tables.get(mode)
+        if t is None:
+            keys = self.near_keys if mode == "envelope" else self.bonded_keys
+            t = np.zeros((self.nv, self.nv), dtype=bool)
+            t[keys // self.nv, keys % self.nv] = True
+            self._tables[mode] = t
+        return t
 
 
 def build_setup(materials: np.ndarray, fixed: np.ndarray) -> MorphSetup:
@@ -117,8 +130,11 @@ def contact_pairs(setup: MorphSetup, pos: np.ndarray, scale: np.ndarray, L: floa
     if len(surf) < 2:
         return np.zeros((0, 2), dtype=np.int64)
     filt = HORIZON * 1.5 * L
+    # the tree is asked only within the largest distance any pair can be kept at (envelope:
+    # H s_i of the larger surface voxel): the same list, fewer candidates to filter
+    reach = min(filt, HORIZON * float(scale[surf].max())) if mode == "envelope" else filt
     tree = cKDTree(pos[surf])
-    pr = tree.query_pairs(r=filt, output_type="ndarray")
+    pr = tree.query_pairs(r=reach, output_type="ndarray")
     if len(pr) == 0:
         return np.zeros((0, 2), dtype=np.int64)
     i = surf[pr[:, 0]]
@@ -126,24 +142,13 @@ def contact_pairs(setup: MorphSetup, pos: np.ndarray, scale: np.ndarray, L: floa
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     d2 = ((pos[lo] - pos[hi]) ** 2).sum(axis=1)
     keep = d2 < filt * filt
-    keys = lo * setup.nv + hi
+    keep &= ~setup.excluded(mode)[lo, hi]
     if mode == "envelope":
-        keep &= ~_member(keys, setup.near_keys)
         act = HORIZON * (scale[lo] + scale[lo]) * 0.5
         keep &= d2 < act * act
-    else:
-        keep &= ~_member(keys, setup.bonded_keys)
     out = np.stack([lo[keep], hi[keep]], axis=1)
     order = np.lexsort((out[:, 1], out[:, 0]))
     return out[order]
-
-
-def _member(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """keys found in the sorted unique table (binary search)."""
-    if len(table) == 0:
-        return np.zeros(len(keys), dtype=bool)
-    i = np.minimum(np.searchsorted(table, keys), len(table) - 1)
-    return table[i] == keys
 
 
 def partner_lists(pairs: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
