@@ -7,7 +7,9 @@ Reads EXP/experiment.yaml, EXP/index.csv, every run folder's history.csv and cha
 EXP/robustness.csv, and writes EXP/report/report.md with figures (PNG + PDF) and CSV tables for
 the four metrics: performance, robustness, complexity, explainability. Runs that are missing,
 partial or failed are listed in the report and every table carries n; final-value statistics use
-finished runs only. `build_report(exp_dir)` is the same as a function. See docs/analysis.md.
+finished runs only. Runs whose history counts simulated steps (history.csv `sim_steps`) also get
+a comparison at an equal budget of simulated steps (section 1b). `build_report(exp_dir)` is the
+same as a function. See docs/analysis.md.
 """
 from __future__ import annotations
 
@@ -53,6 +55,8 @@ class RunData:
     notes: list = field(default_factory=list)
     best_so_far: np.ndarray = field(default_factory=lambda: np.zeros(0))
     champion: dict | None = None
+    budget: int | None = None                 # the experiment's budget_steps
+    sim_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # cumulative, per gen.
 
     @property
     def variant(self) -> str:
@@ -65,6 +69,33 @@ class RunData:
     @property
     def final(self) -> float:
         return float(self.best_so_far[-1]) if self.best_so_far.size else math.nan
+
+    @property
+    def counts_steps(self) -> bool:
+        """Whether every history row has the cumulative simulated steps."""
+        return bool(self.sim_steps.size) and bool(np.isfinite(self.sim_steps).all())
+
+    @property
+    def steps_done(self) -> float:
+        return float(self.sim_steps[-1]) if self.counts_steps else math.nan
+
+    @property
+    def budget_used(self) -> bool:
+        return self.budget is not None and self.steps_done >= self.budget
+
+    def best_at_steps(self, steps) -> np.ndarray:
+        """Best-so-far after the last generation whose cumulative steps are <= `steps`; NaN
+        before the first generation and beyond the steps the run reached."""
+        x = np.atleast_1d(np.asarray(steps, dtype=np.float64))
+        if not self.counts_steps:
+            return np.full(x.shape, np.nan)
+        i = np.searchsorted(self.sim_steps, x, side="right") - 1
+        out = np.where(i >= 0, self.best_so_far[np.clip(i, 0, None)], np.nan)
+        return np.where(x <= self.sim_steps[-1], out, np.nan)
+
+    def generations_within(self, steps: float) -> int:
+        return int(np.searchsorted(self.sim_steps, steps, side="right")) if self.counts_steps \
+            else 0
 
 
 def _float(s) -> float:
@@ -100,6 +131,7 @@ def _load_run(rd: RunData) -> None:
     if not store.history_path.is_file():
         rd.notes.append("no history.csv")
     rd.best_so_far = np.array([_float(r["best_so_far"]) for r in rows])
+    rd.sim_steps = np.array([_float(r.get("sim_steps")) for r in rows])
     champ = rd.path / "champion.json"
     if champ.is_file():
         try:
@@ -111,14 +143,16 @@ def _load_run(rd: RunData) -> None:
     done = rd.generations_done
     if rd.index_status == "failed":
         rd.status = "failed"
-    elif done >= rd.generations and rd.generations > 0:
+    elif (done >= rd.generations and rd.generations > 0) or rd.budget_used:
         rd.status = "done"
     elif done > 0:
         rd.status = "partial"
     else:
         rd.status = "missing"
-    if done < rd.generations and rd.index_status == "done":
-        rd.notes.append(f"index says done but history has {done} of {rd.generations} generations")
+    if rd.status != "done" and rd.index_status == "done":
+        rd.notes.append(f"index says done but history has {done} of {rd.generations} generations"
+                        + (f" and {_steps(rd.steps_done)} of {rd.budget} pair-steps"
+                           if rd.budget is not None else ""))
     if rd.status in ("partial", "failed") and done:
         rd.notes.append(f"{done} of {rd.generations} generations")
 
@@ -179,6 +213,26 @@ def _seeds(cfg: dict) -> list[int] | None:
     return None
 
 
+def _label(group: str) -> str:
+    """A group's name as it may appear in a file name (the stem of a path-like group)."""
+    from .config import group_label
+    return group_label(group)
+
+
+def _steps(v) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{int(v):,}".replace(",", " ")
+
+
+def _uses_dictionary(algo: str) -> list[str] | None:
+    """Dictionaries of an algorithm absent from the index: none for an optimiser without one
+    (the registry says), None when the registry does not know it."""
+    try:
+        from .experiment import uses_dictionary
+        return None if uses_dictionary(algo) else ["none"]
+    except SoftbotError:
+        return None
+
+
 def load_experiment(exp_dir) -> Experiment:
     """Read an experiment folder; one-line AnalysisError when it is not one."""
     import yaml
@@ -199,6 +253,8 @@ def load_experiment(exp_dir) -> Experiment:
         if not isinstance(cfg, dict):
             raise AnalysisError(f"{path / 'experiment.yaml'}: expected a mapping")
     gen_default = int(cfg.get("generations") or 0)
+    budget = cfg.get("budget_steps")
+    budget = int(budget) if isinstance(budget, (int, float)) and budget > 0 else None
     runs = []
     for i, row in enumerate(_read_csv(index, INDEX_REQUIRED), start=2):
         try:
@@ -212,7 +268,7 @@ def load_experiment(exp_dir) -> Experiment:
                                 f"{', '.join(STATUSES)}")
         rel = row.get("path") or f"runs/{row['run_id']}"
         rd = RunData(row["run_id"], row["algo"], row["dict"] or "none", row["group"], seed,
-                     status, gens or gen_default, path / rel)
+                     status, gens or gen_default, path / rel, budget=budget)
         if row.get("error"):
             rd.notes.append(f"error: {row['error']}")
         _load_run(rd)
@@ -227,14 +283,15 @@ def load_experiment(exp_dir) -> Experiment:
         for a in cfg["algorithms"]:
             dicts = sorted(dict_of.get(a) or set())
             if not dicts:
-                dicts = [d for d in (cfg.get("dictionaries") or [])] or ["none"]
+                dicts = (_uses_dictionary(a) or
+                         [d for d in (cfg.get("dictionaries") or [])] or ["none"])
             for d in dicts:
                 for g in cfg["groups"]:
                     for s in seeds:
                         if (a, d, g, s) not in have:
                             rid = f"{a}-{d}-{g}-s{s:02d}"
                             rd = RunData(rid, a, d, g, s, "missing", gen_default,
-                                         path / "runs" / rid)
+                                         path / "runs" / rid, budget=budget)
                             rd.notes.append("not in index.csv")
                             _load_run(rd)
                             runs.append(rd)
@@ -409,11 +466,17 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
     rep = Report(out / "report.md")
     cfg = exp.config
     G = int(cfg.get("generations") or max((r.generations for r in exp.runs), default=0))
+    budget = exp.runs[0].budget if exp.runs else None
+    if budget is not None:   # generations are a cap: the curves end where the runs stopped
+        G = max([r.generations_done for r in exp.runs] + [1])
 
     # ---- header and run status
     w(f"# Report: {cfg.get('name', exp.path.name)}", "",
       f"Experiment folder `{exp.path}`; preset `{cfg.get('preset', '?')}`; "
-      f"{G} generations, population {cfg.get('pop_size', '?')}; algorithms "
+      + (f"a budget of {_steps(budget)} simulated pair-steps per run (at most "
+         f"{cfg.get('generations', '?')} generations)" if budget is not None
+         else f"{G} generations") +
+      f", population {cfg.get('pop_size', '?')}; algorithms "
       f"{', '.join(exp.algorithms)}; dictionaries {', '.join(exp.dictionaries) or 'none'}; "
       f"SAM groups {', '.join(exp.groups)}; {len(_unique(r.seed for r in exp.runs))} seeds. "
       f"Fitness is the signed rise dz of the free end in millimetres (files: metres). "
@@ -443,7 +506,8 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
                      [[r.run_id, r.status, f"{r.generations_done}/{r.generations}",
                        "; ".join(r.notes) or "-"] for r in inc]))
     else:
-        w("None: every run finished all generations.", "")
+        w("None: every run finished all generations" + (" or its step budget" if budget
+                                                          is not None else "") + ".", "")
     w.table("incomplete", ["run_id", "status", "generations_done", "generations", "notes"],
             [{"run_id": r.run_id, "status": r.status, "generations_done": r.generations_done,
               "generations": r.generations, "notes": "; ".join(r.notes)} for r in inc])
@@ -454,6 +518,9 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
       "Mean over seeds of the best-so-far fitness per generation, shaded: 95% t confidence "
       "band (mean +- t(0.975, n-1) s / sqrt(n)). Statistics on the final best-so-far values of "
       "finished runs.", "")
+    if budget is not None:
+        w("Runs stop at the step budget, so a generation costs a different number of simulated "
+          "steps in each algorithm: compare the algorithms at equal budget in section 1b.", "")
     dicts = exp.dictionaries or [None]
     final_rows, test_rows, dunn_rows, paired_rows = [], [], [], []
     for g in exp.groups:
@@ -467,7 +534,7 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
                   for d in dicts}
         w(f"### Group {g}", "")
         w.figure(F.performance_figure(panels, f"Performance, SAM group {g}",
-                                      out / "figures" / f"performance_{g}"),
+                                      out / "figures" / f"performance_{_label(g)}"),
                  f"Mean best-so-far fitness with 95% band, group {g}, one panel per dictionary")
         for d in dicts:
             finals = {a: [r.final for r in rs if r.status == "done"]
@@ -518,7 +585,7 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
                     r2 = exp.select(algo=a, group=g, dict=d2)
                     curves = {d1: _curve(r1, G), d2: _curve(r2, G)}
                     w(f"#### {a}: {d1} vs {d2}, group {g}", "")
-                    stem = out / "figures" / f"performance_{g}_{a}_{d1}_vs_{d2}"
+                    stem = out / "figures" / f"performance_{_label(g)}_{a}_{d1}_vs_{d2}"
                     w.figure(F.closeup_figure(curves, closeup, f"{a} {d1} vs {d2}, group {g}",
                                               stem),
                              f"{a} {d1} vs {d2}, group {g}: left all generations, right the "
@@ -552,6 +619,8 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
                                    "median_diff", "t", "p_t", "W", "p_wilcoxon",
                                    "unpaired_seeds", "verdict"], paired_rows)
 
+    _budget_section(w, exp, rep, out, budget, alpha, correction)
+
     # ---- 2. robustness
     w("## 2. Robustness", "",
       "Each finished run's champion simulated on every morphology of its group "
@@ -584,7 +653,7 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
                 apt[v].append(float(np.mean(got)))
         w(f"### Group {g} ({len(morphs)} morphologies)", "")
         w.figure(F.robustness_figure(pooled, apt, f"Robustness, SAM group {g}",
-                                     out / "figures" / f"robustness_{g}"),
+                                     out / "figures" / f"robustness_{_label(g)}"),
                  f"Displacement of the champions on the {len(morphs)} morphologies of group {g}")
         md = []
         for v in pooled:
@@ -725,6 +794,136 @@ def build_report(exp_dir, out=None, correction: str = "holm", alpha: float = 0.0
     rep.path.write_text("\n".join(w.lines) + "\n")
     rep.figures, rep.tables = w.figures, w.tables
     return rep
+
+
+BUDGET_POINTS = 200      # points of the best-vs-steps curves
+
+
+def _quartiles(m: np.ndarray):
+    """(median, 25th, 75th percentile, n) over axis 0, NaNs left out column by column."""
+    n = np.isfinite(m).sum(axis=0)
+    med, q1, q3 = (np.full(m.shape[1], np.nan) for _ in range(3))
+    for j in np.flatnonzero(n):
+        col = m[np.isfinite(m[:, j]), j]
+        q1[j], med[j], q3[j] = np.percentile(col, [25, 50, 75])
+    return med, q1, q3, n
+
+
+def _budget_section(w, exp: Experiment, rep: Report, out: Path, budget, alpha: float,
+                    correction: str) -> None:
+    """Section 1b: best-so-far against cumulative simulated pair-steps, and the values at an
+    equal budget (the experiment's budget_steps, else the fewest steps any finished run of the
+    group used). Only runs whose history counts steps; the section is absent when none do."""
+    counted = [r for r in exp.runs if r.counts_steps]
+    if not counted:
+        return
+    w("## 1b. Performance at an equal budget of simulated steps", "",
+      "Cost is counted in simulated pair-steps (pairs x steps of every forward run; a gradient "
+      "evaluation counts its forward, recomputed and reverse sweeps; docs/analysis.md), "
+      "cumulative per run in history.csv `sim_steps`. Curves: median over seeds of the "
+      "best-so-far fitness reached within s pair-steps, shaded the interquartile range (25th "
+      "to 75th percentile); a run counts at s once its first generation is done and until the "
+      "steps it reached. Values at the budget B: best-so-far after the last generation that "
+      "ends within B (a generation that crosses B does not count), finished runs that reached "
+      "B only.", "")
+    left = [r for r in exp.runs if not r.counts_steps and r.status == "done"]
+    if left:
+        w("Finished runs without step accounting (left out of this section): "
+          + ", ".join(r.run_id for r in left), "")
+    final_rows, run_rows, curve_rows, test_rows, dunn_rows = [], [], [], [], []
+    for g in exp.groups:
+        runs_g = [r for r in counted if r.group == g]
+        if not runs_g:
+            continue
+        B = budget
+        if B is None:
+            ends = [r.steps_done for r in runs_g if r.status == "done"]
+            B = int(min(ends)) if ends else 0
+        if B <= 0:
+            w(f"### Group {g}", "", "No finished run with simulated steps: no comparison.", "")
+            continue
+        variants = [v for v in exp.variants(g) if any(r.variant == v for r in runs_g)]
+        x = np.linspace(0.0, float(B), BUDGET_POINTS + 1)[1:]
+        curves = {}
+        for v in variants:
+            rs = [r for r in runs_g if r.variant == v]
+            med, q1, q3, n = _quartiles(np.stack([r.best_at_steps(x) for r in rs]))
+            curves[v] = (x, med, q1, q3, n)
+            curve_rows += [{"group": g, "variant": v, "steps": float(xi), "median": m, "q25": a,
+                            "q75": b, "n": int(k)} for xi, m, a, b, k in zip(x, med, q1, q3, n)]
+        w(f"### Group {g}: budget B = {_steps(B)} pair-steps", "")
+        w.figure(F.budget_figure(curves, B, f"Best fitness vs simulated steps, group {g}",
+                                 out / "figures" / f"budget_{_label(g)}"),
+                 f"Median best-so-far fitness against cumulative simulated pair-steps with the "
+                 f"interquartile band, group {g}")
+        finals, md, short = {}, [], []
+        for v in variants:
+            rs = [r for r in exp.runs if r.variant == v and r.group == g]
+            ok = [r for r in rs if r.status == "done" and r.counts_steps and r.steps_done >= B]
+            short += [r for r in rs if r not in ok]
+            vals = [float(r.best_at_steps(B)[0]) for r in ok]
+            finals[v] = vals
+            gens = [r.generations_within(B) for r in ok]
+            used = [float(r.sim_steps[r.generations_within(B) - 1]) if r.generations_within(B)
+                    else 0.0 for r in ok]
+            for r, val, gn, u in zip(ok, vals, gens, used):
+                run_rows.append({"group": g, "variant": v, "run_id": r.run_id, "seed": r.seed,
+                                 "budget": B, "generations": gn, "steps_counted": u,
+                                 "steps_total": r.steps_done, "best": val})
+            ds = S.describe(vals)
+            final_rows.append({"group": g, "variant": v, "budget": B, "n": ds["n"],
+                               "n_runs": len(rs), **{k: ds[k] for k in
+                               ("median", "mean", "sd", "min", "max", "ci95")},
+                               "generations_mean": float(np.mean(gens)) if gens else math.nan,
+                               "steps_counted_mean": float(np.mean(used)) if used else math.nan})
+            md.append([v, f"{ds['n']}/{len(rs)}", _mm(ds["median"]), _mm(ds["mean"]),
+                       _mm(ds["sd"]), _mm(ds["min"]), _mm(ds["max"]),
+                       f"{np.mean(gens):.1f}" if gens else "n/a",
+                       _steps(float(np.mean(used))) if used else "n/a"])
+        w(f"**Best fitness within B = {_steps(B)} pair-steps, group {g}** (mm; n = finished "
+          "runs that reached B / all runs; generations and pair-steps counted within B, mean)",
+          "")
+        w(*_md_table(["variant", "n", "median", "mean", "sd", "min", "max", "generations",
+                      "pair-steps"], md))
+        if short:
+            w("Not at the budget (left out of the values): " + ", ".join(
+                f"{r.run_id} ({r.status}, {_steps(r.steps_done)} pair-steps)" for r in short),
+              "")
+        testable = {v: vals for v, vals in finals.items() if len(vals) >= 3}
+        few = [v for v in finals if v not in testable]
+        if len(testable) < 2:
+            w("Fewer than two variants with >= 3 runs at the budget: no test.", "")
+            continue
+        ranking, dn = S.rank_groups(testable, alpha, correction)
+        H, pk = S.kruskal(list(testable.values()))
+        rep.rankings[f"budget/{g}"] = ranking.text
+        test_rows.append({"group": g, "budget": B, "test": "kruskal", "k": len(testable),
+                          "statistic": H, "p": pk, "ranking": ranking.text})
+        dmd = []
+        for (i, j), z, pr, pa in zip(dn.pairs, dn.z, dn.p_raw, dn.p_adj):
+            a, b = dn.labels[i], dn.labels[j]
+            dunn_rows.append({"group": g, "a": a, "b": b, "n_a": dn.n[i], "n_b": dn.n[j],
+                              "z": z, "p_raw": pr, "p_adj": pa, "correction": correction,
+                              "significant": bool(pa < alpha)})
+            dmd.append([f"{a} vs {b}", f"{dn.n[i]}, {dn.n[j]}", _fmt(z), _p(pr), _p(pa)])
+        w(f"Kruskal-Wallis H = {_fmt(H)}, p = {_p(pk)} (k = {len(testable)}"
+          + (f"; left out with < 3 runs: {', '.join(few)}" if few else "")
+          + f"). Dunn's test ({correction}):", "")
+        w(*_md_table(["pair", "n", "z", "p raw", f"p {correction}"], dmd))
+        sig = "; ".join(f"{a} > {b} (p = {_p(p)})" for a, b, p in ranking.significant)
+        w(f"**Ranking at equal budget ({g}): {ranking.text}**" +
+          (f" — significant: {sig}." if sig else " — no significant difference."), "")
+    w.table("budget_final", ["group", "variant", "budget", "n", "n_runs", "median", "mean", "sd",
+                             "min", "max", "ci95", "generations_mean", "steps_counted_mean"],
+            final_rows)
+    w.table("budget_runs", ["group", "variant", "run_id", "seed", "budget", "generations",
+                            "steps_counted", "steps_total", "best"], run_rows)
+    w.table("budget_curves", ["group", "variant", "steps", "median", "q25", "q75", "n"],
+            curve_rows)
+    w.table("budget_kruskal", ["group", "budget", "test", "k", "statistic", "p", "ranking"],
+            test_rows)
+    w.table("budget_dunn", ["group", "a", "b", "n_a", "n_b", "z", "p_raw", "p_adj",
+                            "correction", "significant"], dunn_rows)
 
 
 class _Parser(argparse.ArgumentParser):

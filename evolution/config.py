@@ -4,6 +4,7 @@
       algo: neat
       dict: fd
       generations: 200
+      budget_steps: null   # or stop once this many pair-steps are simulated (docs/analysis.md)
     algorithm:      # the optimiser's own dataclass (OPTIMIZERS.get(algo).config_class)
       pop_size: 50
     decoder:        # genome -> phases (DECODERS); name null = the optimiser's default
@@ -37,8 +38,9 @@ class RunSection:
     algo: str = "neat"              # OPTIMIZERS name
     dict: str | None = None         # activation dictionary of CPPN optimisers; null: fd
     generations: int = 200
+    budget_steps: int | None = None  # stop once the run has simulated this many pair-steps
     seed: int = 0
-    sams: str = "authors"           # morphology set name or folder (taichi_softbot.load_set)
+    sams: str = "authors"           # morphology set name or folder, or one morphology (load_group)
     preset: str = "paper"           # physics preset name or YAML path
     metric: str | None = None       # fitness metric (taichi_softbot.metrics); null: the preset's
     aggregate: Literal["mean", "min", "median"] = "mean"   # over the morphologies (paper: mean)
@@ -51,6 +53,8 @@ class RunSection:
     def check(self) -> None:
         if self.generations < 1:
             raise ConfigError(f"run.generations must be >= 1, got {self.generations}")
+        if self.budget_steps is not None and self.budget_steps < 1:
+            raise ConfigError(f"run.budget_steps must be >= 1 or null, got {self.budget_steps}")
         if self.seed < 0:
             raise ConfigError(f"run.seed must be >= 0, got {self.seed}")
         if self.threads is not None and self.threads < 1:
@@ -133,10 +137,29 @@ class ResolvedRun:
                          self.run.aggregate)
 
 
+def load_group(name: str) -> list:
+    """The morphologies of `run.sams`: a named set or folder (load_set), else one morphology
+    ('set/member', a member name, or a file) as a set of one, e.g. 'catheter_2'."""
+    from taichi_softbot.errors import MorphologyError
+    from taichi_softbot.library import load_morphology, load_set, set_names
+    try:
+        return load_set(name)
+    except MorphologyError as exc:
+        if Path(name).exists() or name in set_names():
+            raise                       # a real set or file that cannot be read: its own error
+        first = str(exc)
+    try:
+        return [load_morphology(name)]
+    except MorphologyError:
+        if "/" in name:                 # set/member: that message names the set's members
+            raise
+        raise ConfigError(f"run.sams: {first}, and no morphology (set member or file) of that "
+                          f"name either") from None
+
+
 def resolve_config(data: dict) -> ResolvedRun:
     """Check a run mapping completely (names, keys, types, ranges) and build its pieces."""
     from taichi_softbot.engines import ENGINES
-    from taichi_softbot.library import load_set
     from taichi_softbot.metrics import METRICS
     from taichi_softbot.preset import load_preset, preset_from_dict
 
@@ -190,7 +213,7 @@ def resolve_config(data: dict) -> ResolvedRun:
     METRICS.get(metric)
     run.metric = metric
 
-    morphologies = load_set(run.sams)
+    morphologies = load_group(run.sams)
     if not morphologies:
         raise ConfigError(f"run.sams: morphology set '{run.sams}' is empty")
     canvas = morphologies[0].shape
@@ -230,9 +253,15 @@ def load_run_config(path=None, overrides=(), values: dict | None = None) -> dict
     return apply_overrides(data, overrides)
 
 
+def group_label(sams: str) -> str:
+    """A file-name-safe label of `run.sams`: the name itself, or the stem of a path or of a
+    'set/member' name (configs/sams/nf -> nf, authors/catheter_2 -> catheter_2)."""
+    return Path(sams).stem if ("/" in sams or "\\" in sams) else sams
+
+
 def default_out_dir(run: RunSection, root="runs") -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    sams = Path(run.sams).stem if ("/" in run.sams or "\\" in run.sams) else run.sams
+    sams = group_label(run.sams)
     parts = [run.algo] + ([run.dict] if run.dict else []) + [sams, f"s{run.seed}", stamp]
     return Path(root) / "-".join(parts)
 

@@ -4,6 +4,11 @@ An `EvaluationTask` is plain picklable data (phases, morphologies, preset, metri
 executor may evaluate it here, in a worker process or on another machine, whole or in slices
 of controllers: every (controller, morphology) pair is simulated independently, so the fitness
 does not depend on how the batch is split (tests check this).
+
+Simulated steps are counted here, on the evaluation side (docs/analysis.md): a forward
+evaluation costs pairs x steps of each simulator call (`EvaluationResult.sim_steps`, per
+controller; padding pairs and refused batches cost nothing), a gradient evaluation the steps its
+runner sweeps per pair (`gradient_sweep_steps`) times its pairs (`Evaluator.grad_sim_steps`).
 """
 from __future__ import annotations
 
@@ -49,6 +54,7 @@ class EvaluationResult:
     pair_fitness: np.ndarray        # [C, M]
     reasons: list = field(default_factory=list)   # [C]: None, or why the controller failed
     sim_time_s: float = 0.0         # seconds spent in the simulator
+    sim_steps: np.ndarray | None = None   # int [C]: pair-steps simulated for each controller
 
     @property
     def failed(self) -> np.ndarray:
@@ -58,12 +64,25 @@ class EvaluationResult:
     def n_failed(self) -> int:
         return int(self.failed.sum())
 
+    @property
+    def total_sim_steps(self) -> int | None:
+        """Pair-steps of the whole evaluation; None when a part did not count them."""
+        return None if self.sim_steps is None else int(np.sum(self.sim_steps))
+
+    def head(self, n: int) -> EvaluationResult:
+        """The first n controllers (a padded slice cut back to its real size)."""
+        return EvaluationResult(self.fitness[:n], self.pair_fitness[:n], list(self.reasons[:n]),
+                                self.sim_time_s,
+                                None if self.sim_steps is None else self.sim_steps[:n])
+
     @classmethod
     def concat(cls, parts: Sequence["EvaluationResult"]) -> "EvaluationResult":
+        steps = None if any(p.sim_steps is None for p in parts) else \
+            np.concatenate([np.asarray(p.sim_steps, dtype=np.int64) for p in parts])
         return cls(np.concatenate([p.fitness for p in parts]),
                    np.concatenate([p.pair_fitness for p in parts]),
                    [r for p in parts for r in p.reasons],
-                   sum(p.sim_time_s for p in parts))
+                   sum(p.sim_time_s for p in parts), steps)
 
 
 def evaluate_task(task: EvaluationTask, simulator, max_pairs: int | None = None
@@ -87,6 +106,7 @@ def evaluate_task(task: EvaluationTask, simulator, max_pairs: int | None = None
     n = C * M
     size = n if not max_pairs else min(int(max_pairs), n)
     pair_fit = np.full(n, np.nan)
+    pair_steps = np.zeros(n, dtype=np.int64)     # steps each pair was simulated for
     t0 = time.perf_counter()
     for start in range(0, n, max(size, 1)):
         stop = min(start + size, n)
@@ -101,6 +121,7 @@ def evaluate_task(task: EvaluationTask, simulator, max_pairs: int | None = None
             continue
         fit = evaluate_metric(task.metric, res)[: stop - start]
         pair_fit[start:stop] = fit
+        pair_steps[start:stop] = int(res.steps)
         why = res.reasons[: stop - start]
         for k, r in enumerate(why):
             c = (start + k) // M
@@ -111,7 +132,22 @@ def evaluate_task(task: EvaluationTask, simulator, max_pairs: int | None = None
     fitness = aggregate_pairs(pair_fit, M, task.aggregate)
     for c in np.flatnonzero(~np.isfinite(fitness)):
         reasons[c] = reasons[c] or "non-finite fitness"
-    return EvaluationResult(fitness, pair_fit.reshape(C, M), reasons, sim_time)
+    return EvaluationResult(fitness, pair_fit.reshape(C, M), reasons, sim_time,
+                            pair_steps.reshape(C, M).sum(axis=1))
+
+
+def gradient_sweep_steps(runner) -> int | None:
+    """Steps a gradient runner simulates per pair for one value_and_grad: its own
+    `sweep_steps` if it reports one, else the checkpointed sweep of grad_voxel_body: forward
+    (steps) + recomputation of every segment but the last ((n_seg - 1) K) + reverse (steps).
+    None when the runner says neither (its steps are then not counted)."""
+    own = getattr(runner, "sweep_steps", None)
+    if own is not None:
+        return int(own() if callable(own) else own)
+    steps, K, n_seg = (getattr(runner, k, None) for k in ("steps", "K", "n_seg"))
+    if steps is None or K is None or n_seg is None:
+        return None
+    return 2 * int(steps) + (int(n_seg) - 1) * int(K)
 
 
 # -- one Simulator per worker process (used by in-process and pool executors alike) ----------
@@ -145,6 +181,7 @@ class Evaluator:
         self.preset = preset
         self.metric = metric
         self.aggregate = aggregate
+        self.grad_sim_steps: int | None = 0   # pair-steps of gradient evaluations so far
 
     def phases(self, genomes, optimizer=None) -> np.ndarray:
         return self.decoder.decode(genomes, self.morphologies, optimizer)
@@ -166,8 +203,13 @@ class Evaluator:
         G, M = phases.shape[:2]
         if self.aggregate != "mean":
             raise SimulationError(f"gradients need aggregate 'mean', not '{self.aggregate}'")
-        fit, g = value_and_grad(self.preset, self.morphologies * G,
-                                phases.reshape(G * M, *phases.shape[2:]), metric=self.metric)
+        fit, g, runner = value_and_grad(self.preset, self.morphologies * G,
+                                        phases.reshape(G * M, *phases.shape[2:]),
+                                        metric=self.metric, return_runner=True)
+        per_pair = gradient_sweep_steps(runner)
+        if self.grad_sim_steps is not None:
+            self.grad_sim_steps = None if per_pair is None else \
+                self.grad_sim_steps + G * M * per_pair
         return fit.reshape(G, M).mean(axis=1), g.reshape(phases.shape) / M, phases
 
     def __call__(self, genomes, optimizer=None) -> tuple[EvaluationResult, np.ndarray]:

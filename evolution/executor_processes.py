@@ -68,9 +68,7 @@ def padded_slices(task: EvaluationTask, parts: int) -> tuple[list[EvaluationTask
 
 def join_slices(results: list[EvaluationResult], counts: list[int]) -> EvaluationResult:
     """Results of `padded_slices`, padding dropped, in controller order."""
-    return EvaluationResult.concat([
-        EvaluationResult(r.fitness[:n], r.pair_fitness[:n], list(r.reasons[:n]), r.sim_time_s)
-        for r, n in zip(results, counts)])
+    return EvaluationResult.concat([r.head(n) for r, n in zip(results, counts)])
 
 
 # -- what runs in a worker --------------------------------------------------------------------

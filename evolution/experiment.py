@@ -8,6 +8,8 @@ run folder (`python -m evolution.run`) under EXP/runs/, listed in EXP/index.csv.
 skipped, interrupted ones resumed from their checkpoint, so rerunning the command completes an
 experiment. Afterwards every champion is simulated on all morphologies of its group
 (robustness.csv), which `python -m evolution.analyze EXP` turns into the paper's report.
+With `budget_steps: N` every run stops once it has simulated N pair-steps (forward and gradient,
+docs/analysis.md), so that algorithms are compared at an equal budget; `generations` is then a cap.
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ from taichi_softbot.dataconf import apply_overrides, from_dict, load_yaml, to_di
 from taichi_softbot.errors import ConfigError, SoftbotError
 
 INDEX_COLUMNS = ["run_id", "algo", "dict", "group", "seed", "status", "generations_done",
-                 "generations", "path", "error"]
+                 "generations", "path", "error", "sim_steps"]
 ROBUSTNESS_COLUMNS = ["run_id", "algo", "dict", "group", "seed", "morphology", "fitness"]
 
 
@@ -44,7 +46,8 @@ class ExperimentConfig:
     groups: list[str] = field(default_factory=lambda: ["nf", "nw"])
     seeds: int | list[int] = 20          # a count (seeds 0..n-1) or an explicit list
     generations: int = 200
-    pop_size: int = 50
+    budget_steps: int | None = None      # stop each run at this many pair-steps (null: none)
+    pop_size: int = 50                   # for optimisers with a pop_size setting
     metric: str | None = None            # null: the preset's
     algorithm: dict = field(default_factory=dict)   # per-algorithm settings: {neat: {...}}
     out: str | None = None               # null: experiments/<name>
@@ -52,6 +55,8 @@ class ExperimentConfig:
     def check(self) -> None:
         if self.generations < 1 or self.pop_size < 1:
             raise ConfigError("generations and pop_size must be >= 1")
+        if self.budget_steps is not None and self.budget_steps < 1:
+            raise ConfigError(f"budget_steps must be >= 1 or null, got {self.budget_steps}")
         if isinstance(self.seeds, int) and self.seeds < 1:
             raise ConfigError(f"seeds must be >= 1 (a count) or a list, got {self.seeds}")
         for k in ("algorithms", "groups"):
@@ -76,13 +81,24 @@ class Cell:
 
     @property
     def run_id(self) -> str:
-        return f"{self.algo}-{self.dict or 'none'}-{self.group}-s{self.seed:02d}"
+        from .config import group_label
+        return f"{self.algo}-{self.dict or 'none'}-{group_label(self.group)}-s{self.seed:02d}"
 
 
 def uses_dictionary(algo: str) -> bool:
     from .config import _accepts
     from .registry import OPTIMIZERS
     return _accepts(OPTIMIZERS.get(algo), "activation_options", explicit=True)
+
+
+def takes_pop_size(algo: str) -> bool:
+    """Whether the optimiser's settings have a pop_size (`gradient` has none: one vector)."""
+    import dataclasses
+
+    from .registry import OPTIMIZERS
+    cls = getattr(OPTIMIZERS.get(algo), "config_class", None)
+    return (cls is not None and dataclasses.is_dataclass(cls)
+            and "pop_size" in {f.name for f in dataclasses.fields(cls)})
 
 
 def grid(cfg: ExperimentConfig) -> list[Cell]:
@@ -106,7 +122,10 @@ def run_config(cfg: ExperimentConfig, cell: Cell, threads: int | None) -> dict:
         run["metric"] = cfg.metric
     if threads:
         run["threads"] = threads
-    algorithm = {"pop_size": cfg.pop_size, **cfg.algorithm.get(cell.algo, {})}
+    if cfg.budget_steps is not None:
+        run["budget_steps"] = cfg.budget_steps
+    algorithm = {"pop_size": cfg.pop_size} if takes_pop_size(cell.algo) else {}
+    algorithm.update(cfg.algorithm.get(cell.algo, {}))
     return {"run": run, "algorithm": algorithm, "preset_overrides": dict(cfg.preset_overrides)}
 
 
@@ -121,15 +140,30 @@ class Experiment:
     def run_dir(self, cell: Cell) -> Path:
         return self.path / "runs" / cell.run_id
 
+    def _state(self, cell: Cell) -> dict:
+        from .store import RunStore
+        try:
+            return RunStore(self.run_dir(cell)).read_checkpoint() or {}
+        except SoftbotError:
+            return {}
+
     def progress_of(self, cell: Cell) -> int:
         """Generations finished (checkpointed) by a cell's run; 0 when it never started."""
-        from .store import RunStore
-        store = RunStore(self.run_dir(cell))
-        try:
-            state = store.read_checkpoint()
-        except SoftbotError:
-            return 0
-        return int(state["generation"]) if state else 0
+        return int(self._state(cell).get("generation", 0))
+
+    def steps_of(self, cell: Cell) -> int | None:
+        """Pair-steps simulated by a cell's run (checkpointed); None when not counted."""
+        state = self._state(cell)
+        return state.get("sim_steps") if state else 0
+
+    def finished(self, cell: Cell) -> bool:
+        """All generations run, or the step budget used up."""
+        state = self._state(cell)
+        if int(state.get("generation", 0)) >= self.cfg.generations:
+            return True
+        used = state.get("sim_steps")
+        return bool(state) and self.cfg.budget_steps is not None and used is not None \
+            and used >= self.cfg.budget_steps
 
     def check(self) -> None:
         """Resolve one run config per (algo, dict, group) so bad names fail before any work."""
@@ -145,9 +179,10 @@ class Experiment:
         rows = []
         for cell in self.cells:
             done = self.progress_of(cell)
+            steps = self.steps_of(cell)
             if cell.run_id in errors:
                 status = "failed"
-            elif done >= self.cfg.generations:
+            elif self.finished(cell):
                 status = "done"
             elif done > 0 or self.run_dir(cell).exists():
                 status = "partial"
@@ -157,7 +192,8 @@ class Experiment:
                          "group": cell.group, "seed": cell.seed, "status": status,
                          "generations_done": done, "generations": self.cfg.generations,
                          "path": str(Path("runs") / cell.run_id),
-                         "error": errors.get(cell.run_id, "")})
+                         "error": errors.get(cell.run_id, ""),
+                         "sim_steps": "" if steps is None else steps})
         _write_csv(self.path / "index.csv", INDEX_COLUMNS, rows)
         return rows
 
@@ -166,6 +202,8 @@ class Experiment:
         rd = self.run_dir(cell)
         if rd.joinpath("config.yaml").is_file():
             argv = ["--resume", str(rd), "--generations", str(self.cfg.generations), "--quiet"]
+            if self.cfg.budget_steps is not None:
+                argv[3:3] = ["--budget-steps", str(self.cfg.budget_steps)]
         else:
             cfg_path = self.path / "configs" / f"{cell.run_id}.yaml"
             cfg_path.parent.mkdir(parents=True, exist_ok=True)
@@ -198,7 +236,7 @@ class Experiment:
         self.path.mkdir(parents=True, exist_ok=True)
         (self.path / "experiment.yaml").write_text(yaml.safe_dump(to_dict(self.cfg),
                                                                   sort_keys=False))
-        todo = [c for c in self.cells if self.progress_of(c) < self.cfg.generations]
+        todo = [c for c in self.cells if not self.finished(c)]
         total = len(self.cells) * self.cfg.generations
         errors: dict[str, str] = {}
         if not quiet:
@@ -206,12 +244,19 @@ class Experiment:
                   f"finished, {len(todo)} to run with {jobs} job(s)", file=sys.stderr)
         stop = threading.Event()
 
+        budget = self.cfg.budget_steps
+
         def report():
             t0 = time.time()
             while not stop.wait(1.0):
-                done = sum(self.progress_of(c) for c in self.cells)
-                runs = sum(self.progress_of(c) >= self.cfg.generations for c in self.cells)
-                print(f"\r[{runs}/{len(self.cells)} runs, {done}/{total} generations, "
+                runs = sum(self.finished(c) for c in self.cells)
+                if budget is None:
+                    done = sum(self.progress_of(c) for c in self.cells)
+                    what = f"{done}/{total} generations"
+                else:
+                    done = sum(min(self.steps_of(c) or 0, budget) for c in self.cells)
+                    what = f"{done}/{len(self.cells) * budget} pair-steps"
+                print(f"\r[{runs}/{len(self.cells)} runs, {what}, "
                       f"{time.time() - t0:.0f} s]", end="", file=sys.stderr, flush=True)
 
         reporter = threading.Thread(target=report, daemon=True)
@@ -250,7 +295,9 @@ class Experiment:
         """Simulate every finished run's champion on all morphologies of its group."""
         import json
 
-        from taichi_softbot import Simulator, load_set
+        from taichi_softbot import Simulator
+
+        from .config import load_group
         from taichi_softbot.preset import load_preset, preset_from_dict
         from .store import morphology_keys
 
@@ -261,7 +308,7 @@ class Experiment:
         sim = Simulator(preset)
         rows = []
         for group in self.cfg.groups:
-            morphs = load_set(group)
+            morphs = load_group(group)
             keys = morphology_keys(morphs)
             cells = [c for c in self.cells if c.group == group
                      and (self.run_dir(c) / "champion.json").is_file()]

@@ -1,5 +1,6 @@
 """Figures of the experiment report (headless, Agg): performance curves with t bands, fd-vs-rd
-close-ups, robustness violins and activation pies. Every figure is written as PNG and PDF.
+close-ups, best fitness against simulated steps, robustness violins and activation pies. Every
+figure is written as PNG and PDF.
 
 Fitness arrives in metres and is drawn in millimetres. Colours are fixed per label so that one
 algorithm looks the same in every figure.
@@ -16,6 +17,7 @@ import numpy as np  # noqa: E402
 
 MM = 1e3
 _FIXED = {"neat": "tab:green", "hyperneat": "tab:orange", "sga": "tab:gray",
+          "gradient": "tab:red", "neat+gradient": "tab:purple",
           "fd": "tab:green", "rd": "tab:blue"}
 _CYCLE = ["tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan",
           "tab:blue", "tab:green", "tab:orange"]
@@ -93,6 +95,43 @@ def closeup_figure(curves: dict, last: int, title: str, stem: Path) -> list[Path
     b.set_title(f"last {min(last, gmax + 1)} generations", fontsize=10)
     for ax in (a, b):
         _style_curves(ax, bool(curves))
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    return save(fig, stem)
+
+
+def budget_figure(curves: dict, budget: float, title: str, stem: Path) -> list[Path]:
+    """Median best-so-far fitness against cumulative simulated pair-steps, shaded the
+    interquartile range over seeds, up to the budget (dashed); right, the same with the fitness
+    axis zoomed on the final values. curves = {label: (steps, median, q25, q75, n)}."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for ax in axes:
+        for i, (label, (x, med, q1, q3, n)) in enumerate(curves.items()):
+            col = color_of(label, i)
+            k = n[n > 0]
+            ns = "n=0" if not k.size else (f"n={k.max()}" if k.min() == k.max()
+                                             else f"n={k.min()}-{k.max()}")
+            ax.plot(x, med * MM, color=col, lw=1.4, label=f"{label} ({ns})",
+                    drawstyle="steps-post")
+            ok = np.isfinite(q1) & np.isfinite(q3)
+            ax.fill_between(x, np.where(ok, q1, np.nan) * MM, np.where(ok, q3, np.nan) * MM,
+                            color=col, alpha=0.2, lw=0, step="post")
+        ax.axvline(budget, color="k", ls="--", lw=0.8)
+        ax.set_xlim(0, budget * 1.02)
+        ax.set_xlabel("simulated pair-steps (cumulative, forward + gradient)")
+        ax.set_ylabel("best-so-far fitness dz [mm]")
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
+        ax.grid(alpha=0.3)
+    ends = [(c[2][np.isfinite(c[2])][-1], c[3][np.isfinite(c[3])][-1])
+            for c in curves.values() if np.isfinite(c[2]).any() and np.isfinite(c[3]).any()]
+    if ends:
+        lo, hi = min(e[0] for e in ends) * MM, max(e[1] for e in ends) * MM
+        pad = max(0.5 * (hi - lo), 1e-3 * max(abs(hi), 1e-9))
+        axes[1].set_ylim(lo - pad, hi + 0.3 * pad)
+    axes[0].set_title("whole range", fontsize=10)
+    axes[1].set_title("close-up on the final values", fontsize=10)
+    if curves:
+        axes[0].legend(fontsize=8)
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     return save(fig, stem)

@@ -1,6 +1,8 @@
 """Gradient optimisers of phase offsets: `gradient` (Adam with restarts on one direct phase
 vector shared by the morphology set) and `neat+gradient` (NEAT whose champion is refined every
-k generations by a few Adam steps on a direct copy of its phases, reported beside the genome).
+k generations by a few Adam steps on a direct copy of its phases, reported beside the genome;
+the run takes the refined copy as its champion when it beats every evaluated genome,
+`refined_champion`).
 
 They import no physics. The gradient reaches them through one callable the run attaches
 (`attach_gradient`, see docs/gradients.md):
@@ -163,6 +165,7 @@ class GradientOptimizer(_GradientUser, Optimizer):
 class NEATGradientConfig:
     """`neat+gradient`: NEAT settings (algorithm.neat) plus the refinement schedule."""
     neat: dict | None = None      # passed to NEAT's own config class
+    pop_size: int | None = None   # NEAT's population (wins over neat.pop_size); null: NEAT's
     every: int = 5                # refine the champion every `every` generations
     steps: int = 10               # Adam steps per refinement
     lr: float = 0.02
@@ -184,13 +187,17 @@ class NEATGradient(_GradientUser, Optimizer):
     decoder = "cppn"
 
     def __init__(self, config: NEATGradientConfig | None = None, rng=None,
-                 genome_size: int | None = None, **neat_kwargs):
+                 genome_size: int | None = None, activation_options=None, **neat_kwargs):
         config = config or NEATGradientConfig()
         rng = rng if rng is not None else np.random.default_rng(0)
         super().__init__(config, rng, genome_size)
         from taichi_softbot.dataconf import from_dict
-        ncfg = from_dict(NEAT.config_class, config.neat or {}, prefix="algorithm.neat.")
-        self.neat = NEAT(ncfg, rng, genome_size=genome_size, **neat_kwargs)
+        neat_data = dict(config.neat or {})
+        if config.pop_size is not None:
+            neat_data["pop_size"] = config.pop_size
+        ncfg = from_dict(NEAT.config_class, neat_data, prefix="algorithm.neat.")
+        self.neat = NEAT(ncfg, rng, genome_size=genome_size,
+                         activation_options=activation_options, **neat_kwargs)
         self.refined = None            # phases [M, nx, ny, nz]
         self.refined_fitness = -math.inf
         self.grad_evals = 0
@@ -227,6 +234,13 @@ class NEATGradient(_GradientUser, Optimizer):
     @property
     def best(self):
         return self.neat.best
+
+    def refined_champion(self):
+        """(phases [M, nx, ny, nz], fitness) of the best refined copy so far, or None: the
+        run offers it as its champion when it beats every evaluated genome."""
+        if self.refined is None or not math.isfinite(self.refined_fitness):
+            return None
+        return np.asarray(self.refined), float(self.refined_fitness)
 
     def genome_stats(self, genome) -> dict:
         return self.neat.genome_stats(genome)

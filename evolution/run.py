@@ -3,11 +3,14 @@
     python -m evolution.run --algo neat --dict fd            # the paper's experiment, seed 0
     python -m evolution.run --config my.yaml --set algorithm.pop_size=20 --seed 3
     python -m evolution.run --resume runs/neat-fd-authors-s0-20261212-201500
+    python -m evolution.run --algo gradient --sams catheter_2 --budget-steps 13200
 
 Data flow, one way: optimiser.ask() -> genomes -> decoder -> phases [P, M, nx, ny, nz] ->
 executor (one simulator batch) -> mean fitness over the morphologies -> optimiser.tell() ->
 run store. One `np.random.default_rng(seed)` is the only source of randomness, and a checkpoint
 after every generation holds its state, so a resumed run ends exactly as an uninterrupted one.
+Every history row carries the cumulative pair-steps simulated (forward and gradient,
+docs/analysis.md); with run.budget_steps the run stops after the generation that reaches it.
 Exit codes: 0 done (or already finished), 2 bad input (one line on stderr), 130 interrupted.
 """
 from __future__ import annotations
@@ -62,6 +65,7 @@ class Run:
         self.generation = 0             # next generation to evaluate
         self.best_so_far = -math.inf
         self.champion: dict | None = None
+        self.sim_steps: int | None = 0  # pair-steps simulated so far; None: not counted
         self.executor = None
         self.evaluator = None
 
@@ -72,6 +76,7 @@ class Run:
                 "rng": self.rng.bit_generator.state,
                 "best_so_far": self.best_so_far,
                 "champion": self.champion,
+                "sim_steps": self.sim_steps,
                 "generations": self.cfg.generations}
 
     def restore(self, state: dict) -> None:
@@ -81,13 +86,28 @@ class Run:
         self.generation = int(state["generation"])
         self.best_so_far = float(state["best_so_far"])
         self.champion = state["champion"]
+        self.sim_steps = state.get("sim_steps")    # absent: written before steps were counted
         self.store.remove_temp_files()
         self.store.truncate_history(self.generation)
         self.store.drop_champions_from(self.generation)
 
     @property
+    def budget(self) -> int | None:
+        return self.cfg.run.budget_steps
+
+    @property
     def finished(self) -> bool:
-        return self.generation >= self.cfg.generations
+        """All generations run, or the step budget used up."""
+        if self.generation >= self.cfg.generations:
+            return True
+        return (self.budget is not None and self.sim_steps is not None
+                and self.sim_steps >= self.budget)
+
+    def _check_budget(self) -> None:
+        if self.budget is not None and self.sim_steps is None:
+            raise StoreError(f"{self.store.path}: run.budget_steps needs the simulated steps "
+                             f"counted, and this run's are not (a checkpoint from before step "
+                             f"accounting, or a gradient runner that does not report its steps)")
 
     # -- one generation -------------------------------------------------------------------
     def step(self) -> dict:
@@ -97,6 +117,7 @@ class Run:
         genomes = list(opt.ask())
         t0 = time.perf_counter()
         result, phases = self.evaluator(genomes, opt)
+        fwd_steps = result.total_sim_steps
         eval_time = time.perf_counter() - t0
         fit = np.asarray(result.fitness, dtype=np.float64)
         stats = fitness_stats(fit)
@@ -110,16 +131,37 @@ class Run:
                 g, fit[ib], opt.genome_to_dict(genomes[ib]), phases[ib],
                 self.cfg.morphologies, result.pair_fitness[ib],
                 extra={"index": ib, "nodes": nodes, "connections": connections})
-        opt.tell([float(v) for v in fit])
-        species = opt.stats().get("species")   # figures of the generation just told
+        grad0 = self.evaluator.grad_sim_steps
+        opt.tell([float(v) for v in fit])      # may run gradient evaluations (gradient.py)
+        grad1 = self.evaluator.grad_sim_steps
+        if self.sim_steps is not None:
+            self.sim_steps = (None if None in (fwd_steps, grad0, grad1)
+                              else self.sim_steps + fwd_steps + grad1 - grad0)
+        opt_stats = opt.stats()                 # figures of the generation just told
+        species = opt_stats.get("species")
+        refined = opt_stats.get("refined_fitness")
+        refined = float(refined) if refined is not None and math.isfinite(refined) else None
         new_best = math.isfinite(stats["best"]) and stats["best"] > self.best_so_far
         if new_best:
             self.best_so_far = stats["best"]
             self.champion = record
+        offer = getattr(opt, "refined_champion", None)    # a phase array beside the population
+        offer = offer() if callable(offer) else None
+        if offer is not None and offer[1] > self.best_so_far:
+            genome = opt.best[0]
+            gs = opt.genome_stats(genome) if genome is not None else {}
+            self.best_so_far = offer[1]
+            self.champion = self.store.champion_record(
+                g, offer[1], opt.genome_to_dict(genome) if genome is not None else {},
+                offer[0], self.cfg.morphologies,
+                extra={"refined": True, "nodes": gs.get("nodes"),
+                       "connections": gs.get("connections")})
+            new_best = True
         row = {"generation": g, **stats,
                "best_so_far": self.best_so_far if math.isfinite(self.best_so_far) else math.nan,
                "species": species, "nodes": nodes, "connections": connections,
                "failed": result.n_failed, "evals": len(genomes),
+               "sim_steps": self.sim_steps, "refined_fitness": refined,
                "eval_time_s": round(eval_time, 4),
                "evals_per_s": round(len(genomes) / eval_time, 2) if eval_time > 0 else None}
         with _DeferInterrupt():
@@ -127,13 +169,14 @@ class Run:
             if record is not None:
                 self.store.write_champion(record)
             if new_best:
-                self.store.write_champion(record, best=True)
+                self.store.write_champion(self.champion, best=True)
             self.generation = g + 1
             self.store.write_checkpoint(self.state())
         return row
 
     def loop(self) -> int:
         """Run the remaining generations; returns the exit code (0 done, 130 interrupted)."""
+        self._check_budget()
         bar = ProgressBar(self.cfg.generations, self.generation, enabled=not self.quiet)
         self.executor = self.cfg.make_executor()
         self.evaluator = self.cfg.make_evaluator(self.executor)
@@ -143,6 +186,7 @@ class Run:
         try:
             while not self.finished:
                 row = self.step()
+                self._check_budget()
                 bar.update(self.generation, self.best_so_far, row["evals_per_s"] or 0.0,
                            row["failed"])
         except KeyboardInterrupt:
@@ -157,7 +201,10 @@ class Run:
         if not self.quiet:
             best = (f"{self.best_so_far * 1e3:+.4f} mm" if math.isfinite(self.best_so_far)
                     else "none (every evaluation failed)")
-            print(f"done: {self.generation} generations, best fitness {best}; "
+            steps = "" if self.sim_steps is None else f", {self.sim_steps} pair-steps"
+            if self.budget is not None:
+                steps += f" of a budget of {self.budget}"
+            print(f"done: {self.generation} generations{steps}, best fitness {best}; "
                   f"{self.store.path}", file=sys.stderr)
         return 0
 
@@ -178,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, dotted (algorithm.pop_size=20); repeatable")
     p.add_argument("--generations", type=int, metavar="N", help="default 200")
+    p.add_argument("--budget-steps", type=int, metavar="N",
+                   help="stop once N pair-steps are simulated (run.budget_steps; forward and "
+                        "gradient, docs/analysis.md); default no budget")
     p.add_argument("--pop-size", type=int, metavar="N",
                    help="algorithm.pop_size; default the optimiser's (50)")
     p.add_argument("--seed", type=int, metavar="N", help="default 0")
@@ -202,13 +252,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _FLAG_KEYS = {"algo": "run.algo", "dictionary": "run.dict", "generations": "run.generations",
+              "budget_steps": "run.budget_steps",
               "pop_size": "algorithm.pop_size", "seed": "run.seed", "sams": "run.sams",
               "preset": "run.preset", "metric": "run.metric", "executor": "run.executor",
               "out": "run.out", "arch": "run.arch", "threads": "run.threads",
               "workers": "run.executor_options.workers",
               "scheduler": "run.executor_options.scheduler"}
 # may change when a run is resumed (the result does not depend on where it is evaluated)
-_RESUMABLE = ("generations", "arch", "threads", "workers", "scheduler")
+_RESUMABLE = ("generations", "budget_steps", "arch", "threads", "workers", "scheduler")
 
 
 def _flag_values(args) -> dict:
@@ -237,8 +288,8 @@ def resume_run(args) -> int:
         what = "--config" if args.config else ("--set" if args.overrides
                                                 else "--" + bad[0].replace("_", "-"))
         raise StoreError(f"--resume continues a run with its saved config.yaml; {what} cannot "
-                         f"change it (allowed with --resume: --generations, --arch, --threads, "
-                         f"--workers, --scheduler)")
+                         f"change it (allowed with --resume: --generations, --budget-steps, "
+                         f"--arch, --threads, --workers, --scheduler)")
     store = RunStore(args.resume)
     if not store.path.is_dir():
         raise StoreError(f"--resume {args.resume}: no such run folder")
@@ -256,10 +307,13 @@ def resume_run(args) -> int:
         store.remove_temp_files()
         store.truncate_history(0)
         store.drop_champions_from(0)
+    run._check_budget()                    # before the new settings are written
     if run.finished:
         if not args.quiet:
+            used = (f", {run.sim_steps} of a budget of {run.budget} pair-steps"
+                    if run.budget is not None else "")
             print(f"{store.path}: the run is already finished ({run.generation} of "
-                  f"{resolved.generations} generations); nothing to do", file=sys.stderr)
+                  f"{resolved.generations} generations{used}); nothing to do", file=sys.stderr)
         return 0
     if any(getattr(args, a) is not None for a in _RESUMABLE):
         store.write_config(resolved.to_dict())

@@ -1,7 +1,8 @@
 """The run folder: config, per-generation history and champions, and an atomic checkpoint.
 
     config.yaml            resolved configuration (what `--resume` reads back)
-    history.csv            one row per generation (HISTORY_COLUMNS)
+    history.csv            one row per generation (HISTORY_COLUMNS; sim_steps: cumulative
+                           pair-steps simulated, forward and gradient, see docs/analysis.md)
     champions/gen_0000.json  the champion of each generation: genome, fitness, phases
     champion.json          the best champion of the whole run
     checkpoint.pkl         optimiser state, rng state and counters after the last generation
@@ -27,7 +28,8 @@ import yaml
 from taichi_softbot.errors import ConfigError
 
 HISTORY_COLUMNS = ["generation", "best", "mean", "median", "std", "best_so_far", "species",
-                   "nodes", "connections", "failed", "evals", "eval_time_s", "evals_per_s"]
+                   "nodes", "connections", "failed", "evals", "sim_steps", "refined_fitness",
+                   "eval_time_s", "evals_per_s"]
 TIMING_COLUMNS = ("eval_time_s", "evals_per_s")
 CHECKPOINT_VERSION = 1
 
@@ -172,23 +174,30 @@ class RunStore:
             os.fsync(f.fileno())
 
     def read_history(self) -> list[dict]:
-        """Complete rows of history.csv as dicts of strings (a torn last line is skipped)."""
+        """Complete rows of history.csv as dicts of strings keyed HISTORY_COLUMNS (a torn last
+        line is skipped; a column the file's header lacks, as in folders written before it
+        existed, reads as '')."""
         if not self.history_path.is_file():
             return []
         text = self.history_path.read_text()
         rows = []
         lines = text.splitlines(keepends=True)
+        if not lines:
+            return []
+        header = next(csv.reader([lines[0]]))
         for i, line in enumerate(lines[1:], start=1):
             if not line.endswith("\n"):
                 break  # killed mid-write
             vals = next(csv.reader([line]))
-            if len(vals) != len(HISTORY_COLUMNS):
+            if len(vals) != len(header):
                 break
-            rows.append(dict(zip(HISTORY_COLUMNS, vals)))
+            got = dict(zip(header, vals))
+            rows.append({c: got.get(c, "") for c in HISTORY_COLUMNS})
         return rows
 
     def truncate_history(self, generations: int) -> None:
-        """Keep only the rows of generations 0..generations-1 (rewritten atomically)."""
+        """Keep only the rows of generations 0..generations-1 (rewritten atomically, with the
+        current header)."""
         rows = [r for r in self.read_history() if int(r["generation"]) < generations]
         out = io.StringIO()
         w = csv.writer(out)

@@ -68,7 +68,8 @@ def make_experiment(root, seeds=5, generations=12, drop=(), partial=(), fd_bonus
                     curve = np.maximum.accumulate(curve)
                     for gnr in range(n):
                         row = {c: 0 for c in HISTORY_COLUMNS}
-                        row.update(generation=gnr, best=curve[gnr], best_so_far=curve[gnr])
+                        row.update(generation=gnr, best=curve[gnr], best_so_far=curve[gnr],
+                                   sim_steps=None, refined_fitness=None)   # steps not counted
                         store.append_history(row)
                     if algo == "sga":
                         genome = {"values": [0.0] * 10, "layout": "flat"}
@@ -116,6 +117,13 @@ def test_ranking_of_a_clear_experiment(report):
     assert rep.rankings["paired/nf/neat/fd-rd"] == "fd > rd"
     assert rep.rankings["robustness/nf"].startswith("neat-fd")
     assert rep.rankings["robustness/nf"].endswith("> sga")
+
+
+def test_a_report_without_step_accounting_has_no_budget_section(report):
+    _, rep = report
+    assert "equal budget" not in rep.path.read_text()
+    assert not any(k.startswith("budget/") for k in rep.rankings)
+    assert not (rep.path.parent / "tables" / "budget_final.csv").exists()
 
 
 def test_missing_and_partial_runs_are_reported(report):
@@ -237,3 +245,108 @@ def test_cli_writes_the_report(tmp_path, capsys):
     assert (tmp_path / "r" / "report.md").is_file()
     assert not math.isnan(float(_read(tmp_path / "r" / "tables" /
                                       "performance_kruskal.csv")[0]["p"]))
+
+
+# -- equal budget of simulated steps ---------------------------------------------------------
+COST = {"neat": 700, "gradient": 66}          # pair-steps per generation
+BUDGET_LEVEL = {"neat": 5e-3, "gradient": 8e-3}
+
+
+def make_budget_experiment(root, seeds=5, budget=3000, short=()):
+    """Runs that stop once their cumulative steps reach `budget` (a `short` run stops at two
+    generations); best-so-far rises with the steps used towards BUDGET_LEVEL[algo]."""
+    rng = np.random.default_rng(3)
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "experiment.yaml").write_text(yaml.safe_dump(
+        {"name": "budget", "preset": "paper", "algorithms": ["neat", "gradient"],
+         "dictionaries": ["fd"], "groups": ["nf"], "seeds": seeds, "generations": 1000,
+         "budget_steps": budget, "pop_size": 30}))
+    index, histories = [], {}
+    for algo, d in (("neat", "fd"), ("gradient", "none")):
+        for s in range(seeds):
+            rid = f"{algo}-{d}-nf-s{s:02d}"
+            store = RunStore(root / "runs" / rid)
+            store.create({"run": {"algo": algo}})
+            n = -(-budget // COST[algo])              # generations until the budget is used
+            n = 2 if rid in short else n
+            steps = COST[algo] * np.arange(1, n + 1)
+            best = BUDGET_LEVEL[algo] * (1 - np.exp(-steps / 1000.0)) + rng.normal(0, 1e-5, n)
+            best = np.maximum.accumulate(best)
+            histories[rid] = (steps, best)
+            for g in range(n):
+                row = {c: 0 for c in HISTORY_COLUMNS}
+                row.update(generation=g, best=best[g], best_so_far=best[g],
+                           sim_steps=int(steps[g]), refined_fitness=None)
+                store.append_history(row)
+            (root / "runs" / rid / "champion.json").write_text(json.dumps(
+                {"generation": n - 1, "fitness": float(best[-1]), "genome": {"values": [0.0]},
+                 "phases": {}}))
+            index.append({"run_id": rid, "algo": algo, "dict": d, "group": "nf", "seed": s,
+                          "status": "partial" if rid in short else "done",
+                          "generations_done": n, "generations": 1000,
+                          "path": f"runs/{rid}", "error": "", "sim_steps": int(steps[-1])})
+    with open(root / "index.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(index[0]))
+        w.writeheader()
+        w.writerows(index)
+    return root, histories
+
+
+def test_equal_budget_section_compares_at_the_budget(tmp_path):
+    root, hist = make_budget_experiment(tmp_path / "e", short=("neat-fd-nf-s04",))
+    rep = build_report(root)
+    text = rep.path.read_text()
+    assert "## 1b. Performance at an equal budget of simulated steps" in text
+    assert "budget B = 3 000 pair-steps" in text
+    # gradient reaches 8 mm-ish, NEAT 5 mm-ish: significant with 5 and 4 runs
+    assert rep.rankings["budget/nf"] == "gradient > neat-fd"
+    tables = rep.path.parent / "tables"
+    runs = {r["run_id"]: r for r in _read(tables / "budget_runs.csv")}
+    # NEAT's fifth generation ends at 3 500 > 3 000: the value is that after four (2 800 steps)
+    _, best = hist["neat-fd-nf-s00"]
+    r = runs["neat-fd-nf-s00"]
+    assert (int(r["generations"]), float(r["steps_counted"])) == (4, 2800.0)
+    assert float(r["best"]) == best[3] and float(r["steps_total"]) == 3500.0
+    _, best = hist["gradient-none-nf-s02"]
+    r = runs["gradient-none-nf-s02"]
+    assert int(r["generations"]) == 3000 // 66 and float(r["best"]) == best[3000 // 66 - 1]
+    # the run stopped after two generations is partial and left out of the values
+    assert "neat-fd-nf-s04" not in runs and "neat-fd-nf-s04 (partial, 1 400 pair-steps)" in text
+    final = {r["variant"]: r for r in _read(tables / "budget_final.csv")}
+    assert (final["neat-fd"]["n"], final["neat-fd"]["n_runs"]) == ("4", "5")
+    assert final["gradient"]["n"] == "5"
+    assert float(final["gradient"]["median"]) == pytest.approx(
+        np.median([float(r["best"]) for r in runs.values() if r["variant"] == "gradient"]))
+    # curves: a run counts from its first generation (700 steps for NEAT) until its last row
+    cur = [r for r in _read(tables / "budget_curves.csv") if r["variant"] == "neat-fd"]
+    assert all(int(r["n"]) == 0 for r in cur if float(r["steps"]) < 700)
+    assert all(int(r["n"]) == 5 for r in cur if 700 <= float(r["steps"]) < 1400)
+    assert all(int(r["n"]) == 4 for r in cur if float(r["steps"]) >= 2100)
+    assert (tables / "budget_dunn.csv").is_file() and (
+        rep.path.parent / "figures" / "budget_nf.png").is_file()
+    # the per-generation section still says that generations are not comparable here
+    assert "compare the algorithms at equal budget in section 1b" in text
+
+
+def test_budget_section_needs_three_runs_for_a_test(tmp_path):
+    root, _ = make_budget_experiment(tmp_path / "e", seeds=2)
+    rep = build_report(root)
+    assert "no test" in rep.path.read_text() and "budget/nf" not in rep.rankings
+    assert {r["n"] for r in _read(rep.path.parent / "tables" / "budget_final.csv")} == {"2"}
+
+
+def test_missing_cells_of_an_optimiser_without_dictionary_are_not_invented(tmp_path):
+    root, _ = make_budget_experiment(tmp_path / "e", seeds=2)
+    cfg = yaml.safe_load((root / "experiment.yaml").read_text())
+    cfg["algorithms"] = ["neat", "gradient", "neat+gradient"]
+    (root / "experiment.yaml").write_text(yaml.safe_dump(cfg))
+    rows = [r for r in _read(root / "index.csv") if r["algo"] == "neat"]
+    with open(root / "index.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    exp = load_experiment(root)
+    missing = sorted(r.run_id for r in exp.runs if "not in index.csv" in r.notes)
+    # gradient has a direct genome (no dictionary); neat+gradient takes the experiment's fd
+    assert missing == ["gradient-none-nf-s00", "gradient-none-nf-s01",
+                       "neat+gradient-fd-nf-s00", "neat+gradient-fd-nf-s01"]
