@@ -1,7 +1,11 @@
 """Figures of the phase gradient (docs/gradients.md):
 
-    python benchmarks/bench_grad.py time        # gradient / forward time, paper, catheter_2
-    python benchmarks/bench_grad.py memory      # long-horizon gradient: physical preset, full
+    python benchmarks/bench_grad.py time        # gradient / forward time: paper (voxel_body),
+                                                # catheter_2 and the authors' set; physical
+                                                # (mass_spring), catheter_2, --steps N steps,
+                                                # with the forward-mode JVP too
+    python benchmarks/bench_grad.py memory [--engine mass_spring]
+                                                # long-horizon gradient: physical preset, full
                                                 # duration, one morphology (run in a subprocess
                                                 # so that ru_maxrss is its own)
     python benchmarks/bench_grad.py catheter    # phase scan vs Adam from random starts
@@ -21,10 +25,52 @@ import time
 import numpy as np
 
 
-def bench_time(repeats: int = 7) -> dict:
+def bench_time_physical(steps: int = 2000, repeats: int = 5) -> dict:
+    """physical preset (mass_spring) cut to `steps` steps, catheter_2, random phases: the
+    forward run, the gradient and the forward-mode JVP (one random direction), medians of
+    wall-clock and CPU seconds of this process, and their ratios to the forward run."""
+    from taichi_softbot import grad
+    from taichi_softbot.grad_check import preset_with_steps
+    from taichi_softbot.library import load_morphology
+    from taichi_softbot.preset import load_preset
+    m = load_morphology("catheter_2")
+    p = preset_with_steps(load_preset("physical"), steps)
+    rng = np.random.default_rng(0)
+    ph = rng.random((1,) + m.shape)
+    d = rng.standard_normal(m.shape)
+    calls = {"forward": lambda: grad.fitness(p, [m], ph),
+             "gradient": lambda: grad.value_and_grad(p, [m], ph),
+             "jvp": lambda: grad.jvp(p, [m], ph, d)}
+    for f in calls.values():                               # compile, fields
+        f()
+    wall = {k: [] for k in calls}
+    cpu = {k: [] for k in calls}
+    for _ in range(repeats):
+        for k, f in calls.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            f()
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+    _, _, runner = grad.value_and_grad(p, [m], ph, return_runner=True)
+    out = {"steps": steps, "segment_K": runner.K, "segments": runner.n_seg,
+           "serial_kernels": bool(runner.ad.serial)}
+    for k in calls:
+        out[f"{k}_s"] = float(np.median(wall[k]))
+        out[f"{k}_cpu_s"] = float(np.median(cpu[k]))
+    for k in ("gradient", "jvp"):
+        out[f"{k}_ratio"] = float(np.median(np.array(wall[k]) / np.array(wall["forward"])))
+        out[f"{k}_cpu_ratio"] = float(np.median(np.array(cpu[k]) / np.array(cpu["forward"])))
+    return out
+
+
+def bench_time(repeats: int = 7, steps: int = 2000, cases=("paper", "physical")) -> dict:
     from taichi_softbot import grad
     from taichi_softbot.library import load_morphology, load_set
     out = {}
+    if "physical" in cases:
+        out[f"physical mass_spring catheter_2 ({steps} steps)"] = bench_time_physical(steps)
+    if "paper" not in cases:
+        return out
     for label, morphs in (("catheter_2", [load_morphology("catheter_2")]),
                           ("authors set (3)", load_set("authors"))):
         rng = np.random.default_rng(0)
@@ -59,7 +105,13 @@ def _memory_child(morph: str, engine: str) -> dict:
     fit, g, runner = grad.value_and_grad(p, [m], ph[None], return_runner=True)
     t2 = time.perf_counter()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    grad.fitness(p, [m], ph[None])                  # again, compiled and allocated: the cost
+    t3 = time.perf_counter()
+    grad.value_and_grad(p, [m], ph[None])
+    t4 = time.perf_counter()
     return {"morphology": morph, "engine": engine, "steps": runner.steps,
+            "forward_again_s": t3 - t2, "gradient_again_s": t4 - t3,
+            "gradient_over_forward_again": (t4 - t3) / (t3 - t2),
             "segment_K": runner.K, "segments": runner.n_seg,
             "field_bytes_MiB": runner.field_bytes() / 2 ** 20,
             "peak_rss_after_forward_MiB": rss_fwd / 1024, "peak_rss_MiB": rss / 1024,
@@ -159,9 +211,11 @@ def main(argv=None) -> int:
     ap.add_argument("--engine", default="voxel_body")
     ap.add_argument("--iterations", type=int, default=150)
     ap.add_argument("--generations", type=int, default=6)
+    ap.add_argument("--steps", type=int, default=2000, help="time: steps of the physical case")
+    ap.add_argument("--cases", default="paper,physical", help="time: paper, physical or both")
     a = ap.parse_args(argv)
     if a.what == "time":
-        res = bench_time()
+        res = bench_time(steps=a.steps, cases=tuple(a.cases.split(",")))
     elif a.what == "memory":
         res = bench_memory(a.morphology, a.engine)
     elif a.what == "_memory":

@@ -4,7 +4,11 @@ through the engine's own kernels; see docs/gradients.md).
     fit, g = value_and_grad("paper", morphologies, phases)     # phases [B, nx, ny, nz], cycles
     # fit [B] in m, g [B, nx, ny, nz] in m per cycle (0 on passive and empty cells)
 
-Engines with a gradient: GRADIENT_RUNNERS below (one runner module per engine).
+    f, d = jvp("physical", morphologies, phases, direction)      # forward mode, mass_spring
+    # d [B]: d fitness along the phase direction [B, nx, ny, nz] (m per cycle)
+
+Engines with a gradient: GRADIENT_RUNNERS below (one runner module per engine); with a
+forward-mode directional derivative: JVP_RUNNERS.
 """
 from __future__ import annotations
 
@@ -92,10 +96,19 @@ GRADIENT_RUNNERS = {
 }
 
 
-def _runner_class(preset: Preset, engine: str):
+# engine name -> "module:class" of its forward-mode runner: Runner(preset, batch_size, canvas,
+# steps) with jvp(batch, direction, trace_grad) -> (fitness [B], d fitness along direction [B],
+# trace, status).
+JVP_RUNNERS = {
+    "mass_spring": "taichi_softbot.grad_mass_spring:MassSpringJVP",
+}
+
+
+def _runner_class(preset: Preset, engine: str, runners: dict = GRADIENT_RUNNERS,
+                  what: str = "gradient"):
     import importlib
 
-    spec = GRADIENT_RUNNERS.get(engine)
+    spec = runners.get(engine)
     cls = None
     if spec is not None:
         mod, _, name = spec.partition(":")
@@ -104,23 +117,27 @@ def _runner_class(preset: Preset, engine: str):
         except (ImportError, AttributeError):
             cls = None
     if cls is None:
-        have = [e for e, s in GRADIENT_RUNNERS.items()
+        have = [e for e, s in runners.items()
                 if importlib.util.find_spec(s.partition(":")[0]) is not None]
-        raise GradientError(f"preset '{preset.name}': no gradient for the '{engine}' engine; "
-                            f"engines with gradients: {', '.join(have)}")
+        raise GradientError(f"preset '{preset.name}': no {what} for the '{engine}' engine; "
+                            f"engines with one: {', '.join(have)}")
     return cls
 
 
-def _runner(preset: Preset, sim: Simulator, batch, segment):
-    cls = _runner_class(preset, sim.engine_name)
+def _runner(preset: Preset, sim: Simulator, batch, segment, forward_mode: bool = False):
+    if forward_mode:
+        cls = _runner_class(preset, sim.engine_name, JVP_RUNNERS, "forward-mode derivative")
+    else:
+        cls = _runner_class(preset, sim.engine_name)
     gen = backend.init(sim.arch, preset.precision, sim.threads)
     eng_dt = sim._engine(batch.batch_size, batch.canvas).time_step(batch)
     steps, _ = sample_times(eng_dt, preset.total_time, preset.sample_interval,
                             start=preset.settle_time)
-    key = (gen, repr(preset), batch.batch_size, tuple(batch.canvas), steps, segment)
+    key = (gen, repr(preset), batch.batch_size, tuple(batch.canvas), steps, segment, cls)
     if key not in _CACHE:
         _CACHE.clear() if len(_CACHE) > 8 else None
-        _CACHE[key] = cls(preset, batch.batch_size, batch.canvas, steps, segment)
+        args = () if forward_mode else (segment,)
+        _CACHE[key] = cls(preset, batch.batch_size, batch.canvas, steps, *args)
     return _CACHE[key]
 
 
@@ -131,7 +148,7 @@ def value_and_grad(preset: "str | Preset", morphologies: "Morphology | Sequence[
 
     Batched like Simulator.run (one morphology broadcast over the phase arrays, or one phase
     array over the morphologies). Failed pairs get NaN fitness and NaN gradient. segment: the
-    checkpointed segment length K (default: the whole run up to 400 steps, else ~sqrt(steps)).
+    checkpointed segment length K (default: the engine runner's rule, ~sqrt(steps) for long runs).
     """
     p = preset if isinstance(preset, Preset) else load_preset(preset)
     metric = metric or p.metric
@@ -142,6 +159,27 @@ def value_and_grad(preset: "str | Preset", morphologies: "Morphology | Sequence[
     runner = _runner(p, sim, batch, segment)
     fit, g, _, _ = runner.value_and_grad(batch, lambda tr, ok: metric_and_grad(metric, tr, ok))
     return (fit, g, runner) if return_runner else (fit, g)
+
+
+def jvp(preset: "str | Preset", morphologies: "Morphology | Sequence[Morphology]",
+        phases: np.ndarray, direction: np.ndarray, metric: str | None = None,
+        arch: str = "cpu"):
+    """(fitness [B], d fitness along direction [B]) by forward-mode autodiff: one pass, memory
+    independent of the run's length. direction: phase tangent [B, nx, ny, nz] or [nx, ny, nz]
+    (cycles; only active voxels count). Failed pairs get NaN."""
+    p = preset if isinstance(preset, Preset) else load_preset(preset)
+    metric = metric or p.metric
+    sim = _simulator(p, arch)
+    batch = sim.prepare(morphologies, phases)
+    d = np.asarray(direction, dtype=np.float64)
+    if d.shape == tuple(batch.canvas):
+        d = np.broadcast_to(d, batch.phases.shape)
+    if d.shape != batch.phases.shape or not np.all(np.isfinite(d)):
+        raise GradientError(f"direction must be finite, of shape {batch.phases.shape} or "
+                            f"{tuple(batch.canvas)}; got {d.shape}")
+    runner = _runner(p, sim, batch, None, forward_mode=True)
+    fit, dd, _, _ = runner.jvp(batch, d, lambda tr, ok: metric_and_grad(metric, tr, ok))
+    return fit, dd
 
 
 def fitness(preset, morphologies, phases, metric: str | None = None, arch: str = "cpu"):
@@ -160,5 +198,5 @@ def mean_value_and_grad(preset, morphologies: Sequence[Morphology], phase: np.nd
     return float(np.mean(fit)), g.mean(axis=0)
 
 
-__all__ = ["value_and_grad", "mean_value_and_grad", "metric_and_grad", "fitness",
+__all__ = ["value_and_grad", "mean_value_and_grad", "metric_and_grad", "fitness", "jvp",
            "GradientError", "SimulationError"]

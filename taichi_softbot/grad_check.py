@@ -17,7 +17,9 @@ from .simulator import Simulator
 
 def preset_with_steps(preset: Preset, steps: int | None, engine: str | None = None) -> Preset:
     """The preset (optionally on another engine) cut to run exactly `steps` steps; the trace
-    interval shrinks if needed so that at least two samples fall in the run."""
+    interval shrinks if needed so that at least two samples fall in the run. A cut shorter
+    than the settle phase drops it (settle_time 0): the drive is then on from the start, so
+    that the phases matter (e.g. physical, --steps 1000: 11 ms of drive, no settling)."""
     p = preset.replace(engine=engine) if engine else preset
     if not steps:
         return p
@@ -25,7 +27,8 @@ def preset_with_steps(preset: Preset, steps: int | None, engine: str | None = No
         raise SoftbotError(f"--steps must be at least 2, got {steps}")
     dt = p.dt
     if dt is None:           # the engine's rule depends on the preset's materials only
-        dt = Simulator(p).time_step([Morphology.block((2, 1, 1), material=1)])
+        probe = p.replace(free_end="x_face")             # any free end of the probe block
+        dt = Simulator(probe).time_step([Morphology.block((2, 1, 1), material=1)])
     total = (steps - 0.5) * dt
     changes = {"duration": max(total - p.settle_time, 0.5 * dt)}
     if total < p.settle_time:
@@ -88,6 +91,8 @@ def gradcheck(preset: Preset, morph: Morphology, phase: np.ndarray, rng: np.rand
         rows.append(row)
     return {"preset": preset.name, "engine": preset.engine, "morphology": morph.name,
             "metric": metric, "fitness": fit, "h": h, "precision": preset.precision,
+            # the run's window: the drive is off for settle_time, on until total_time (s)
+            "settle_time": preset.settle_time, "total_time": preset.total_time,
             "directions": directions, "voxels": len(idx[:voxels]), "max_rel_error": worst,
             "grad_max_abs": scale, "checks": rows}
 

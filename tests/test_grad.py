@@ -1,5 +1,6 @@
 """Phase gradients (taichi_softbot.grad) against central differences of the forward simulator,
-segment checkpointing against one segment, metric adjoints, and the gradient optimisers."""
+segment checkpointing against one segment, forward mode against reverse mode, metric adjoints,
+and the gradient optimisers. Engines: voxel_body (paper) and mass_spring (physical)."""
 import json
 
 import numpy as np
@@ -71,10 +72,132 @@ def test_metric_adjoints_match_differences():
 
 def test_gradient_errors_are_one_line(small):
     from taichi_softbot import grad
-    with pytest.raises(SoftbotError, match="voxel_body"):
-        grad.value_and_grad("physical", small, np.zeros(small.shape))
+    from taichi_softbot.preset import load_preset
+    fluid = load_preset("physical").replace(engine="mpm_fluid")
+    with pytest.raises(SoftbotError, match="no gradient for the 'mpm_fluid' engine"):
+        grad.value_and_grad(fluid, small, np.zeros(small.shape))
     with pytest.raises(SoftbotError, match="segment"):
         grad.value_and_grad("paper", small, np.zeros(small.shape), segment=0)
+    with pytest.raises(SoftbotError, match="no forward-mode derivative for the 'voxel_body'"):
+        grad.jvp("paper", small, np.zeros(small.shape), np.ones(small.shape))
+    with pytest.raises(SoftbotError, match="direction must be"):
+        grad.jvp("physical", small, np.zeros(small.shape), np.ones((2, 2, 2)))
+
+
+# ---- mass_spring (the physical preset's engine) ----------------------------------------------
+@pytest.fixture(scope="module")
+def block():
+    """5x3x3, x=0 slab passive and fixed, an active core and a random active half elsewhere."""
+    rng = np.random.default_rng(11)
+    mat = np.where(rng.random((5, 3, 3)) < 0.5, 3, 1).astype(np.uint8)
+    mat[1:, 1, 1] = 3
+    mat[0] = 1
+    return Morphology(mat, name="block-5x3x3")
+
+
+def test_gradcheck_physical_mass_spring(block, tmp_path, capsys):
+    """`gradcheck --preset physical --steps 1000 --json` (the mass_spring engine): the cut
+    drops the 0.1 s settle, so the drive acts over the whole 11 ms window; autodiff within 1e-4
+    of central differences along random directions and single voxels; the gradient's fitness
+    is the Simulator's, bit for bit."""
+    from taichi_softbot import grad
+    from taichi_softbot.cli import main
+    from taichi_softbot.formats import write_morphology
+    from taichi_softbot.grad_check import preset_with_steps
+    from taichi_softbot.preset import load_preset
+    path = tmp_path / "block.json"
+    write_morphology(block, path)
+    rc = main(["gradcheck", "--morphology", str(path), "--preset", "physical", "--steps", "1000",
+               "--directions", "3", "--voxels", "3", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["engine"] == "mass_spring" and out["settle_time"] == 0.0
+    assert out["total_time"] > 0.01
+    assert out["max_rel_error"] < 1e-4, out
+    assert min(abs(r["finite_difference"]) for r in out["checks"]) > 1e-3 * out["grad_max_abs"]
+    p = preset_with_steps(load_preset("physical"), 1000)
+    ph = np.random.default_rng(0).random((1,) + block.shape)
+    fit, g = grad.value_and_grad(p, block, ph)
+    assert np.array_equal(fit, grad.fitness(p, block, ph))
+    assert np.all(g[0][~block.active] == 0.0) and np.abs(g[0][block.active]).min() > 0
+
+
+def test_mass_spring_checkpoints_batches_and_failures(block):
+    """A batch of 3 back-propagated in 7-step checkpointed segments (143 segments, 142 of them
+    recomputed from their checkpoints) gives each pair's one-segment single-pair gradient and
+    the Simulator's fitness; the third pair runs away (a runaway limit between the pairs'
+    largest displacements, 0.31 L and 0.42 L: the drive starts at full amplitude) and gets
+    NaN without changing the others'."""
+    from taichi_softbot import grad
+    from taichi_softbot.grad_check import preset_with_steps
+    from taichi_softbot.preset import load_preset
+    other = Morphology(np.where(block.materials == 3, 1, 3).astype(np.uint8), name="swap")
+    p = preset_with_steps(load_preset("physical"), 1000).replace(runaway_limit=0.36)
+    rng = np.random.default_rng(2)
+    ph = rng.random((3,) + block.shape)
+    ph[2] = ph[1]
+    ph[1] = rng.random(block.shape)
+    morphs = [block, block, other]
+    fit, g, runner = grad.value_and_grad(p, morphs, ph, segment=7, return_runner=True)
+    assert runner.n_seg == 143 and runner.ckpt is not None
+    sim = grad.fitness(p, morphs, ph)
+    assert np.isnan(sim[2]) and np.isnan(fit[2]) and np.isnan(g[2]).all()
+    assert np.array_equal(fit[:2], sim[:2])
+    for b in range(2):
+        f1, g1 = grad.value_and_grad(p, morphs[b], ph[b:b + 1])
+        assert f1[0] == fit[b]
+        np.testing.assert_allclose(g[b], g1[0], rtol=1e-10, atol=1e-20)
+
+
+def test_mass_spring_jvp_matches_reverse_mode_and_differences(block):
+    """Forward mode (grad.jvp, a batch of 2): the directional derivatives equal the
+    reverse-mode gradients dotted with the directions, and central differences; its fitness
+    (the split step kernels, run serially) is the Simulator's bit for bit."""
+    from taichi_softbot import grad
+    from taichi_softbot.grad_check import preset_with_steps
+    from taichi_softbot.preset import load_preset
+    p = preset_with_steps(load_preset("physical"), 1000)
+    rng = np.random.default_rng(5)
+    ph = rng.random((2,) + block.shape)
+    d = rng.standard_normal((2,) + block.shape)
+    f, dd = grad.jvp(p, block, ph, d)
+    assert np.all(np.abs(dd) > 1e-8)
+    for b in range(2):
+        f1, g1 = grad.value_and_grad(p, block, ph[b:b + 1])
+        assert f[b] == f1[0]
+        np.testing.assert_allclose(dd[b], (g1[0] * d[b]).sum(), rtol=1e-9)
+    h = 1e-5
+    fd = (grad.fitness(p, block, ph[:1] + h * d[:1])
+          - grad.fitness(p, block, ph[:1] - h * d[:1])) / (2 * h)
+    np.testing.assert_allclose(dd[0], fd[0], rtol=1e-4)
+
+
+def test_mass_spring_gradient_with_floor_and_self_collision():
+    """Floor contact with friction and Voxelyze's envelope self-collision are differentiated
+    too: a flat hook on the floor (its nodes sink below it) whose tip overlaps its base
+    diagonally at rest (a contact from the first step); autodiff within 1e-4 of central
+    differences."""
+    from taichi_softbot import grad
+    from taichi_softbot.grad_check import gradcheck, preset_with_steps
+    from taichi_softbot.preset import load_preset
+    mat = np.zeros((4, 3, 1), np.uint8)
+    for x, y in [(1, 0), (2, 0), (3, 0), (3, 1), (3, 2), (2, 2), (1, 1)]:
+        mat[x, y, 0] = 3
+    mat[0, 0, 0] = 1
+    hook = Morphology(mat, name="hook")
+    p = preset_with_steps(load_preset("physical").replace(floor=True, floor_height=0.0,
+                                                           self_collision="envelope"), 600)
+    ph = np.random.default_rng(3).random(hook.shape)
+    res = gradcheck(p, hook, ph, np.random.default_rng(4), directions=3, voxels=3, h=1e-6)
+    assert res["max_rel_error"] < 1e-4, res
+    _, _, runner = grad.value_and_grad(p, hook, ph[None], return_runner=True)
+    eng = runner.eng
+    assert eng.positions()[0, :, 2].min() < -1e-7          # below the floor at the end
+    # the (1, 1) - (2, 2) voxels: centres sqrt(2) L apart, within the 1.5 L envelope reach
+    cand = eng.cand.to_numpy()[0, :eng.n_cand.to_numpy()[0]]
+    corner = np.stack(np.unravel_index(eng.sv_node.to_numpy()[0], (5, 4, 2)), axis=1)
+    gap = np.linalg.norm(corner[cand[:, 0]] - corner[cand[:, 1]], axis=1)
+    assert len(cand) > 0 and gap.min() < 1.5
 
 
 def test_gradient_optimiser_ascends_a_known_objective():

@@ -280,3 +280,36 @@ def test_body_diagonal_lattice_sags_like_the_default_one():
     eng.advance(int(0.15 / eng.dt))
     sag = 0.04 - eng.free_end()[0, 2]
     assert sag == pytest.approx(sum(timoshenko_deflection(S_TRACE)), rel=0.10)
+
+
+def test_recorded_steps_are_the_engines_and_forces_balance():
+    # the gradient's engine (record_force, _advance_record: steps into time slots) steps
+    # exactly like the plain engine; the node forces it keeps are internal (springs only), so
+    # they sum to zero over the nodes (Newton's third law) while single ones are large
+    import taichi as ti
+    rng = np.random.default_rng(4)
+    mats = np.where(rng.random((5, 3, 3)) < 0.5, 3, 1).astype(np.uint8)
+    p = PHYS.replace(settle_time=0.0, duration=0.003)
+    backend.init("cpu", "f64")
+    batch = Simulator(p).prepare(Morphology(mats, name="r"), rng.random((1, 5, 3, 3)))
+    plain = MassSpringEngine(p, 1, mats.shape)
+    rec = MassSpringEngine(p, 1, mats.shape, record_force=True)
+    plain.reset(batch)
+    rec.reset(batch)
+    steps = 120
+    xs = ti.Vector.field(3, float, shape=(steps + 1, 1, rec.N))
+    vs = ti.Vector.field(3, float, shape=(steps + 1, 1, rec.N))
+    fs = ti.Vector.field(3, float, shape=(steps + 1, 1, rec.N))
+    om = 2 * math.pi / p.actuation_period
+    rec._advance_record(0, 0, steps, xs, vs, fs, rec.dt, p.settle_time, om, p.gravity,
+                        (p.runaway_limit * p.voxel_size) ** 2, p.static_friction,
+                        p.dynamic_friction, p.floor_height)
+    for n in (1, 37, steps):
+        plain.advance(n - plain.n_done)
+        assert np.array_equal(xs.to_numpy()[n, 0], plain.positions()[0])
+        assert np.array_equal(vs.to_numpy()[n, 0], plain.v.to_numpy()[0])
+    assert np.array_equal(rec.free_end(), plain.free_end())
+    f = fs.to_numpy()[:steps, 0]                            # [steps, N, 3]
+    scale = np.abs(f).sum(axis=1).max()
+    assert scale > 10 * PHYS.voxel_mass * PHYS.gravity
+    assert np.abs(f.sum(axis=1)).max() < 1e-12 * scale

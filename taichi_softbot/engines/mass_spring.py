@@ -26,6 +26,33 @@ N_NODE_PARAMS = 10
 COLLISION_RADIUS = 2.5   # voxel edges: rest centre distance of the listed collision candidates
 
 
+@ti.func
+def rest_length(l0, ra, rb, sn, cs):
+    """Driven rest length l0 + l0 A sin(w t') + l0 B cos(w t') (ra = l0 A, rb = l0 B), m."""
+    return l0 + ra * sn + rb * cs
+
+
+@ti.func
+def spring_force(xi, vi, xj, vj, k, c, rest):
+    """Force on node i of the spring i-j (stiffness k N/m, dashpot c N s/m, rest length m):
+    tension (k stretch + c stretch rate) / length times (x_j - x_i); node j gets minus it.
+    Shared by the forward step and the gradient's kernels (grad_mass_spring.py)."""
+    d = xj - xi
+    dv = vj - vi
+    l2 = d.dot(d)
+    inv_l = 1.0 / ti.sqrt(l2)
+    fs = (k * (l2 * inv_l - rest) + c * dv.dot(d) * inv_l) * inv_l
+    return fs * d
+
+
+@ti.func
+def _planar_speed(v):
+    """|(v_x, v_y)|; the square root is taken of 1 where the speed is 0 and then discarded, so
+    that its derivative has no 0/0 (the value is the norm's, bit for bit)."""
+    s2 = v[0] * v[0] + v[1] * v[1]
+    return ti.select(s2 > 0, ti.sqrt(ti.select(s2 > 0, s2, 1.0)), 0.0)
+
+
 @ENGINES.register("mass_spring")
 @ti.data_oriented
 class MassSpringEngine(SteppedEngine):
@@ -33,7 +60,8 @@ class MassSpringEngine(SteppedEngine):
 
     name = "mass_spring"
 
-    def __init__(self, preset, batch_size: int, canvas, body_diagonals: bool = False):
+    def __init__(self, preset, batch_size: int, canvas, body_diagonals: bool = False,
+                 record_force: bool = False):
         super().__init__(preset, batch_size, canvas)
         if preset.self_collision not in ("off", "contact", "envelope"):
             raise SimulationError(f"engine mass_spring: unknown self_collision "
@@ -47,6 +75,9 @@ class MassSpringEngine(SteppedEngine):
         self.x = ti.Vector.field(3, float, shape=(B, N))
         self.v = ti.Vector.field(3, float, shape=(B, N))
         self.f = ti.Vector.field(3, float, shape=(B, N))
+        # record_force (the gradient's engine): every step also keeps each node's total force
+        self._record_force = bool(record_force)
+        self.f_rec = ti.Vector.field(3, float, shape=(B, N) if record_force else (1, 1))
         self.x0 = ti.Vector.field(3, float, shape=(B, N))
         self.nodep = ti.Vector.field(N_NODE_PARAMS, float, shape=(B, N))
         self.mass = ti.field(float, shape=(B, N))
@@ -99,7 +130,8 @@ class MassSpringEngine(SteppedEngine):
         return stable_dt(self.preset, present[present != 0], self.body_diagonals)
 
     def _pack(self, batch: BatchInput):
-        """Build every pair's lattice in numpy and upload it (fields keep their shapes)."""
+        """Build every pair's lattice in numpy and upload it (fields keep their shapes);
+        returns the lattices (the gradient runner lays its spring table out from them)."""
         p = self.preset
         B, N, S = self.batch_size, self.N, self.S
         if batch.batch_size != B or tuple(batch.canvas) != tuple(self.canvas):
@@ -157,6 +189,7 @@ class MassSpringEngine(SteppedEngine):
         self.mass.from_numpy(mass.astype(fp))
         self.weight.from_numpy(weight.astype(fp))
         self._reset()
+        return lats
 
     def _pack_collisions(self, batch: BatchInput):
         """Surface voxels and candidate pairs of every pair, listed once at rest."""
@@ -219,6 +252,26 @@ class MassSpringEngine(SteppedEngine):
         return out
 
     @ti.func
+    def _contact_force(self, c0, c1, w0, w1, s0, s1):
+        """(touching, force on each corner of voxel 1) between two surface voxels with centres
+        c0, c1, centre velocities w0, w1 and drive scales s0, s1 (voxel 0's corners get minus
+        it). Shared by the forward step and the gradient's kernels."""
+        reach, k, cdamp = ti.static(self._c_reach, self._c_k, self._c_damp)
+        d = c1 - c0
+        dist = d.norm()
+        thr = reach * (s0 + s1)
+        touch = dist < thr
+        fv = ti.Vector([0.0, 0.0, 0.0])
+        if touch:
+            nrm = d / dist
+            fn = k * (thr - dist)
+            if ti.static(not self._envelope):
+                closing = (w1 - w0).dot(nrm)
+                fn = ti.max(fn - cdamp * closing, 0.0)
+            fv = fn / 8 * nrm
+        return touch, fv
+
+    @ti.func
     def _collisions(self, b, sn, cs):
         """Penalty forces between candidate surface voxels, from the voxel centres (mean of the
         8 corners) at the start of the step, each spread equally over the voxel's 8 corners.
@@ -236,39 +289,71 @@ class MassSpringEngine(SteppedEngine):
             self.cvel[b, u] = w / 8
             q = self.sv_act[b, u]
             self.csc[b, u] = 1.0 + q[0] * sn + q[1] * cs
-        reach, k, cdamp = ti.static(self._c_reach, self._c_k, self._c_damp)
         for c in range(self.n_cand[b]):
             uv = self.cand[b, c]
-            d = self.cen[b, uv[1]] - self.cen[b, uv[0]]
-            dist = d.norm()
-            thr = reach * (self.csc[b, uv[0]] + self.csc[b, uv[1]])
-            if dist < thr:
-                nrm = d / dist
-                fn = k * (thr - dist)
-                if ti.static(not self._envelope):
-                    closing = (self.cvel[b, uv[1]] - self.cvel[b, uv[0]]).dot(nrm)
-                    fn = ti.max(fn - cdamp * closing, 0.0)
-                fv = fn / 8 * nrm
+            touch, fv = self._contact_force(self.cen[b, uv[0]], self.cen[b, uv[1]],
+                                            self.cvel[b, uv[0]], self.cvel[b, uv[1]],
+                                            self.csc[b, uv[0]], self.csc[b, uv[1]])
+            if touch:
                 n1, n2 = self.sv_node[b, uv[0]], self.sv_node[b, uv[1]]
                 for a in ti.static(self._corner_offsets):
                     self.f[b, n1 + a] = self.f[b, n1 + a] - fv
                     self.f[b, n2 + a] = self.f[b, n2 + a] + fv
 
     @ti.func
-    def _step(self, b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z):
-        # drive: rest length l0 (1 + sum_v w_v a sin(w t' + 2 pi phi_v)) = l0 + rs sin + rc cos,
-        # evaluated at t before this step (Voxelyze's one-step lag); off during the settle phase
+    def _drive(self, n, dt, settle, omega):
+        """(sin w t', cos w t') of the drive for step n, t' = n dt - settle_time: t before the
+        step (Voxelyze's one-step lag); (0, 0) during the settle phase (drive off)."""
         t = ti.cast(n, float) * dt - settle
         sn, cs = 0.0, 0.0
         if t >= 0:
             sn = ti.sin(omega * t)
             cs = ti.cos(omega * t)
+        return sn, cs
+
+    @ti.func
+    def _node_update(self, xi, vi, fi, npar, dt, g, mu_s, mu_d, floor_z):
+        """New (x, v) of a movable node from its start-of-step state and total spring (and
+        contact) force fi: external forces (gravity, drag, floor), then symplectic Euler.
+        Shared by the forward step and the gradient's kernels (grad_mass_spring.py)."""
+        # external forces, then symplectic Euler (velocity first). Vectors are built whole
+        # (no component stores into a local: Taichi's reverse mode mishandles those)
+        a = fi * npar[NP_INV_M] - npar[NP_GAMMA] * vi - ti.Vector([0.0, 0.0, g])
+        if ti.static(self._quad_drag):
+            # quadratic drag on the area facing the motion (+ faces when moving along +k)
+            qv = ti.Vector([ti.select(vi[k] > 0, npar[NP_QPOS + k], npar[NP_QNEG + k])
+                            for k in ti.static(range(3))])
+            a = a - qv * ti.abs(vi) * vi
+        vn = vi + a * dt
+        if ti.static(self._floor):
+            # penalty normal acceleration, never pulling, where the node is below the floor;
+            # Coulomb friction on the tangential velocity: stick if the friction impulse of
+            # this step can stop it (static coefficient when it was at rest), else slide
+            # against it with the dynamic one. Branches are selects whose unused side stays
+            # finite (the same values; no 0/0 in the derivative at rest).
+            pen = floor_z - xi[2]
+            an = ti.max(npar[NP_KC] * pen - npar[NP_CC] * vi[2], 0.0)
+            speed = _planar_speed(vn)
+            mu = ti.select(_planar_speed(vi) <= mu_s * an * dt, mu_s, mu_d)
+            jf = mu * an * dt
+            slide = speed > jf
+            scale = ti.select(slide, 1.0 - jf / ti.select(slide, speed, 1.0), 0.0)
+            vf = ti.Vector([vn[0] * scale, vn[1] * scale, vn[2] + an * dt])
+            vn = ti.select(pen > 0, vf, vn)
+        xn = xi + vn * dt
+        return xn, vn
+
+    @ti.func
+    def _step(self, b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z):
+        # drive: rest length l0 (1 + sum_v w_v a sin(w t' + 2 pi phi_v)) = l0 + rs sin + rc cos
+        sn, cs = self._drive(n, dt, settle, omega)
         if ti.static(self._collide):
             self._collisions(b, sn, cs)
         # One pass over the nodes in index order. Node i's springs go to higher nodes j, so when
         # i is reached every spring to a lower node has already scattered its force into f[i];
         # after i's own springs f[i] is complete and i can move at once: no spring of this step
         # reads it again. Each spring is evaluated once, with no atomics, in a fixed order.
+        # (So every force uses start-of-step positions and velocities: a Jacobi step.)
         for i in range(self.N):
             xi = self.x[b, i]
             vi = self.v[b, i]
@@ -276,50 +361,16 @@ class MassSpringEngine(SteppedEngine):
             for s in range(self.first[b, i], self.first[b, i + 1]):
                 j = self.other[b, s]
                 q = self.sp[b, s]
-                d = self.x[b, j] - xi
-                dv = self.v[b, j] - vi
-                l2 = d.dot(d)
-                inv_l = 1.0 / ti.sqrt(l2)
-                rest = q[2] + q[3] * sn + q[4] * cs
-                # tension (k stretch + c stretch rate) / length, times d: force on node i
-                fs = (q[0] * (l2 * inv_l - rest) + q[1] * dv.dot(d) * inv_l) * inv_l
-                fv = fs * d
+                fv = spring_force(xi, vi, self.x[b, j], self.v[b, j], q[0], q[1],
+                                  rest_length(q[2], q[3], q[4], sn, cs))
                 fi += fv
                 self.f[b, j] = self.f[b, j] - fv
             self.f[b, i] = ti.Vector([0.0, 0.0, 0.0])
+            if ti.static(self._record_force):
+                self.f_rec[b, i] = fi
             npar = self.nodep[b, i]
             if npar[NP_INV_M] > 0:
-                # external forces, then symplectic Euler (velocity first)
-                a = fi * npar[NP_INV_M] - npar[NP_GAMMA] * vi
-                a[2] -= g
-                if ti.static(self._quad_drag):
-                    for k in ti.static(range(3)):
-                        qk = npar[NP_QNEG + k]
-                        if vi[k] > 0:
-                            qk = npar[NP_QPOS + k]
-                        a[k] -= qk * ti.abs(vi[k]) * vi[k]
-                vn = vi + a * dt
-                if ti.static(self._floor):
-                    pen = floor_z - xi[2]
-                    if pen > 0:
-                        # penalty normal acceleration, never pulling
-                        an = ti.max(npar[NP_KC] * pen - npar[NP_CC] * vi[2], 0.0)
-                        vn[2] += an * dt
-                        # Coulomb friction on the tangential velocity: stick if the friction
-                        # impulse of this step can stop it (static coefficient when it was at
-                        # rest), else slide against it with the dynamic one
-                        vt = ti.Vector([vn[0], vn[1]])
-                        speed = vt.norm()
-                        mu = mu_d
-                        if ti.Vector([vi[0], vi[1]]).norm() <= mu_s * an * dt:
-                            mu = mu_s
-                        jf = mu * an * dt
-                        scale = 0.0
-                        if speed > jf:
-                            scale = 1.0 - jf / speed
-                        vn[0] *= scale
-                        vn[1] *= scale
-                xn = xi + vn * dt
+                xn, vn = self._node_update(xi, vi, fi, npar, dt, g, mu_s, mu_d, floor_z)
                 dx = xn - self.x0[b, i]
                 d2 = dx.dot(dx)
                 if self._is_nonfinite(d2):
@@ -342,6 +393,32 @@ class MassSpringEngine(SteppedEngine):
             for n in range(n0, n1):
                 if self.status[b] == OK:
                     self._step(b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z)
+            tr = ti.Vector([0.0, 0.0, 0.0])
+            for i in range(self.N):
+                w = self.weight[b, i]
+                if w != 0:
+                    tr += w * self.x[b, i]
+            self.trace_now[b] = tr
+
+    @ti.kernel
+    def _advance_record(self, n0: ti.i32, j0: ti.i32, count: ti.i32, xs: ti.template(),
+                        vs: ti.template(), fs: ti.template(), dt: float, settle: float,
+                        omega: float, g: float, lim2: float, mu_s: float, mu_d: float,
+                        floor_z: float):
+        """Steps n0 .. n0 + count - 1 of every live pair, as `_advance`, keeping after step
+        n0 + k its state in slot j0 + k + 1 of xs, vs and the step's node forces in slot
+        j0 + k of fs: the gradient's recomputation (grad_mass_spring.py; record_force)."""
+        for k in range(self.batch_size * ti.static(self._spread)):
+            if k % ti.static(self._spread) != 0:
+                continue
+            b = k // ti.static(self._spread)
+            for q in range(count):
+                if self.status[b] == OK:
+                    self._step(b, n0 + q, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z)
+                for i in range(self.N):
+                    xs[j0 + q + 1, b, i] = self.x[b, i]
+                    vs[j0 + q + 1, b, i] = self.v[b, i]
+                    fs[j0 + q, b, i] = self.f_rec[b, i]
             tr = ti.Vector([0.0, 0.0, 0.0])
             for i in range(self.N):
                 w = self.weight[b, i]
