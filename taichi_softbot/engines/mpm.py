@@ -5,13 +5,16 @@ ratio and density; active voxels swell and shrink by a multiplicative eigenstret
 F_elastic = F / s(t), s(t) = 1 + a sin(2 pi (t'/T + phi)) (the lattice's drive law). One step is
 three short kernels: particle-to-grid (P2G), grid update, grid-to-particle (G2P), with quadratic
 B-splines and APIC transfers (moving least squares form). B pairs share the fields: a batch index
-on every particle and grid node. Physics, options and validation: docs/engine-mpm.md.
+on every particle and grid node. With tape_steps > 0 (autodiff, grad_mpm.py) a step is split
+into smaller kernels whose adjoints are written out here, except the grid update's (Taichi's).
+Physics, options and validation: docs/engine-mpm.md.
 
 Engine options (keyword arguments, or a dict `engine_options` on the preset if it has one):
-particles_per_axis (2: 8 particles per voxel), grid_per_voxel (2: dx = L / 2), cfl (0.3),
+particles_per_axis (2: 8 particles per voxel), grid_per_voxel (1: dx = L, so 8 particles per
+grid cell; 1 particle per cell under-resolves a swelling core, docs/engine-mpm.md), cfl (0.3),
 margin (free grid space in voxels around the canvas, None: automatic), fluid (False),
-fluid_margin (2 voxels), fluid_ppa (1), fluid_sound_speed (None: the solid's p-wave speed),
-tape_steps (0; > 0 keeps that many steps of particle state for ti.ad.Tape).
+fluid_margin (2 voxels), fluid_ppa (2), fluid_sound_speed (None: the solid's p-wave speed),
+tape_steps (0; > 0 keeps that many steps of particle state for autodiff: grad_mpm.py).
 """
 
 import math
@@ -30,8 +33,8 @@ PM_MU, PM_LAM, PM_KIND, PM_DRAG = 0, 1, 2, 3
 SOLID, FLUID = 0, 1
 WALL = 3   # fluid mode: grid nodes this close to a side or the bottom are free-slip walls
 
-DEFAULT_OPTIONS = dict(particles_per_axis=2, grid_per_voxel=2, cfl=0.3, margin=None,
-                       fluid=False, fluid_margin=2, fluid_ppa=1, fluid_sound_speed=None,
+DEFAULT_OPTIONS = dict(particles_per_axis=2, grid_per_voxel=1, cfl=0.3, margin=None,
+                       fluid=False, fluid_margin=2, fluid_ppa=2, fluid_sound_speed=None,
                        tape_steps=0)
 
 
@@ -122,6 +125,9 @@ class MPMEngine(SteppedEngine):
             self.tank_hi = tuple((canvas[k] + fm) * L for k in range(3))
         self.P = self.n_solid_max + self.n_fluid_max
         self.tape_steps = int(opts["tape_steps"])
+        if self.tape_steps > 0 and self.fluid:
+            raise SimulationError("engine mpm: autodiff (tape_steps > 0) covers the solid "
+                                  "engine only, not the fluid")
         self.NF = self.tape_steps + 1 if self.tape_steps > 0 else 2
         ad = self.tape_steps > 0
         B, P, NF = batch_size, self.P, self.NF
@@ -151,6 +157,13 @@ class MPMEngine(SteppedEngine):
         self.fail_step = ti.field(ti.i32, shape=B)
         self.trace_now = ti.Vector.field(3, float, shape=B)
         self.loss = ti.field(float, shape=(), needs_grad=ad)
+        if ad:
+            # autodiff: P2G in two kernels, per-particle affine momentum first (see _p2g_stress)
+            self.aff = ti.Matrix.field(3, 3, float, shape=(B, P), needs_grad=True)
+            self.mom = ti.Vector.field(3, float, shape=(B, P), needs_grad=True)
+            # and G2P in two: the gathered v and C into fields, then the particle update
+            self.vnew = ti.Vector.field(3, float, shape=(B, P), needs_grad=True)
+            self.Cnew = ti.Matrix.field(3, 3, float, shape=(B, P), needs_grad=True)
         self._ad = ad
         self._spread = pair_loop_spread()   # see base.pair_loop_spread
         self._floor = bool(p.floor)
@@ -237,23 +250,31 @@ class MPMEngine(SteppedEngine):
             out["w"] = np.concatenate([out["w"], np.zeros(nf)])
         return out
 
-    def _fixed_nodes(self, fixed: np.ndarray) -> np.ndarray:
-        """Clamped grid nodes of one pair: nodes in the closed box of any fixed voxel."""
+    def _fixed_nodes(self, fixed: np.ndarray, filled: np.ndarray) -> np.ndarray:
+        """Clamped grid nodes of one pair: the nodes of the closed box of every fixed voxel,
+        grown by one node across each face that borders empty space (or the canvas edge): with
+        dx = L a particle L/4 inside a face reaches the node one cell outside it, and that node
+        belongs to the support, not to free space."""
         r = self.opts["grid_per_voxel"]
-        idx = [np.arange(self.G[k]) - r * self.grid_lo[k] for k in range(3)]  # in units of dx
         out = np.zeros(self.G, dtype=bool)
-        n = fixed.shape
-        # voxel k along an axis contains node u (in voxel units) iff k <= u <= k + 1
-        cand = []
+        vox = np.argwhere(fixed)
+        if len(vox) == 0:
+            return out
+        pad = np.pad(filled, 1)
+        lo = np.empty((len(vox), 3), dtype=np.int64)      # box per voxel, node index [lo, hi]
+        hi = np.empty((len(vox), 3), dtype=np.int64)
         for k in range(3):
-            u = idx[k]
-            cand.append([np.floor(u / r).astype(int), np.ceil(u / r).astype(int) - 1])
-        for cx in cand[0]:
-            for cy in cand[1]:
-                for cz in cand[2]:
-                    ok = [(c >= 0) & (c < n[k]) for k, c in enumerate((cx, cy, cz))]
-                    sel = np.ix_(np.flatnonzero(ok[0]), np.flatnonzero(ok[1]), np.flatnonzero(ok[2]))
-                    out[sel] |= fixed[np.ix_(cx[ok[0]], cy[ok[1]], cz[ok[2]])]
+            e = np.eye(3, dtype=np.int64)[k]
+            open_lo = ~pad[tuple((vox + 1 - e).T)]
+            open_hi = ~pad[tuple((vox + 1 + e).T)]
+            lo[:, k] = r * (self.grid_lo[k] + vox[:, k]) - open_lo
+            hi[:, k] = r * (self.grid_lo[k] + vox[:, k] + 1) + open_hi
+        span = np.arange(r + 3)                            # at most r + 3 nodes per axis
+        off = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
+        nodes = lo[:, None, :] + off[None]
+        inside = (nodes <= hi[:, None, :]).all(-1)
+        n = nodes[inside]
+        out[n[:, 0], n[:, 1], n[:, 2]] = True
         return out
 
     def _pack(self, batch: BatchInput):
@@ -277,7 +298,7 @@ class MPMEngine(SteppedEngine):
             n_p[b] = n
             x[b, :n], m[b, :n], vol[b, :n] = q["x"], q["m"], q["vol"]
             mat[b, :n], act[b, :n], w[b, :n] = q["mat"], q["act"], q["w"]
-            gfix[b] = self._fixed_nodes(batch.fixed[b])
+            gfix[b] = self._fixed_nodes(batch.fixed[b], batch.materials[b] != 0)
         fp = np.float32 if self.preset.precision == "f32" else np.float64
         self.x0.from_numpy(x.astype(fp))
         self.pm.from_numpy(m.astype(fp))
@@ -321,6 +342,14 @@ class MPMEngine(SteppedEngine):
                 self.gmv.grad[I] = ti.Vector.zero(float, 3)
                 self.gdrag.grad[I] = 0.0
                 self.gv.grad[I] = ti.Vector.zero(float, 3)
+        if ti.static(self._ad):
+            for b, p in self.x0:
+                self.aff.grad[b, p] = ti.Matrix.zero(float, 3, 3)
+                self.mom.grad[b, p] = ti.Vector.zero(float, 3)
+                self.vnew[b, p] = ti.Vector.zero(float, 3)
+                self.Cnew[b, p] = ti.Matrix.zero(float, 3, 3)
+                self.vnew.grad[b, p] = ti.Vector.zero(float, 3)
+                self.Cnew.grad[b, p] = ti.Matrix.zero(float, 3, 3)
 
     # -- the step: P2G, grid update, G2P ------------------------------------------------------
     @ti.func
@@ -352,37 +381,50 @@ class MPMEngine(SteppedEngine):
     @ti.func
     def _stress(self, b, p, f, sn, cs):
         """Kirchhoff stress tau (Pa) of particle p in frame f, drive sin/cos (sn, cs)."""
+        tau = ti.Matrix.zero(float, 3, 3)
+        if ti.static(self.fluid):
+            if self.pmat[b, p][PM_KIND] == SOLID:
+                tau = self._solid_stress(b, p, f, sn, cs)
+            else:
+                tau = self._fluid_stress(b, p, f)
+        else:
+            tau = self._solid_stress(b, p, f, sn, cs)
+        return tau
+
+    @ti.func
+    def _solid_stress(self, b, p, f, sn, cs):
+        """Neo-Hookean on F_e = F / s, energy per swollen volume (J_act = s^3):
+        tau = s^3 (mu (F_e F_e^T - I) + lambda ln(J_e) I)."""
+        q = self.pmat[b, p]
+        a = self.pact[b, p]
+        s = 1.0 + a[0] * sn + a[1] * cs
+        Fe = self.F[b, f, p] / s
+        Id = ti.Matrix.identity(float, 3)
+        return s ** 3 * (q[PM_MU] * (Fe @ Fe.transpose() - Id)
+                         + q[PM_LAM] * ti.log(Fe.determinant()) * Id)
+
+    @ti.func
+    def _fluid_stress(self, b, p, f):
+        """Tait pressure p = K (J^-gamma - 1) and viscous stress 2 mu_f dev(D), D = sym(C)."""
         q = self.pmat[b, p]
         Fp = self.F[b, f, p]
         Id = ti.Matrix.identity(float, 3)
-        tau = ti.Matrix.zero(float, 3, 3)
-        if q[PM_KIND] == SOLID:
-            # neo-Hookean on F_e = F / s, energy per swollen volume (J_act = s^3):
-            # tau = s^3 (mu (F_e F_e^T - I) + lambda ln(J_e) I)
-            a = self.pact[b, p]
-            s = 1.0 + a[0] * sn + a[1] * cs
-            Fe = Fp / s
-            Je = Fe.determinant()
-            tau = s ** 3 * (q[PM_MU] * (Fe @ Fe.transpose() - Id) + q[PM_LAM] * ti.log(Je) * Id)
-        else:
-            # Tait pressure p = K (J^-gamma - 1) and viscous stress 2 mu_f dev(D), D = sym(C)
-            J = Fp.determinant()
-            pr = q[PM_LAM] * (J ** (-TAIT_GAMMA) - 1.0)
-            Cp = self.C[b, f, p]
-            D = 0.5 * (Cp + Cp.transpose())
-            dev = D - D.trace() / 3.0 * Id
-            tau = J * (-pr * Id + 2.0 * q[PM_MU] * dev)
-        return tau
+        J = Fp.determinant()
+        pr = q[PM_LAM] * (J ** (-TAIT_GAMMA) - 1.0)
+        Cp = self.C[b, f, p]
+        D = 0.5 * (Cp + Cp.transpose())
+        dev = D - D.trace() / 3.0 * Id
+        return J * (-pr * Id + 2.0 * q[PM_MU] * dev)
 
     @ti.kernel
     def _p2g(self, n: ti.i32, fi: ti.i32, dt: float, settle: float, omega: float):
         # (no statement outside the loops: the autodiff pass wants loops only)
         if ti.static(self._ad):
-            # for the tape: one thread per particle, atomic += (the adjoint's own pattern)
+            # autodiff: one thread per particle, atomic += (the adjoint's own pattern); the
+            # stress part is the kernel _p2g_stress, run first (each adjoint compiles in seconds)
             for b, p in self.x0:
                 if p < self.n_p[b] and self.status[b] == OK:
-                    sn, cs = self._drive(n, dt, settle, omega)
-                    self._p2g_particle(b, p, fi, dt, sn, cs)
+                    self._p2g_scatter_ad(b, p, fi)
         else:
             # one task per pair, its particles in order: no atomics, a fixed summation order;
             # it also records the box of touched nodes for the grid update
@@ -398,6 +440,73 @@ class MPMEngine(SteppedEngine):
                         hi = ti.max(hi, base)
                     self.bbox[b] = ti.Vector([lo[0], lo[1], lo[2], hi[0] + 3, hi[1] + 3, hi[2] + 3])
 
+    @ti.kernel
+    def _p2g_stress(self, n: ti.i32, fi: ti.i32, dt: float, settle: float, omega: float):
+        # autodiff only: each particle's affine momentum and momentum for _p2g
+        for b, p in self.x0:
+            if p < self.n_p[b] and self.status[b] == OK:
+                sn, cs = self._drive(n, dt, settle, omega)
+                self.aff[b, p] = self._affine(b, p, fi, dt, sn, cs)
+                self.mom[b, p] = self.pm[b, p] * self.v[b, fi, p]
+
+    @ti.func
+    def _affine(self, b, p, fi, dt, sn, cs):
+        """MLS-MPM affine momentum m C - dt V0 (4 / dx^2) tau of particle p."""
+        inv_dx = ti.static(1.0 / self.dx)
+        tau = self._stress(b, p, fi, sn, cs)
+        return (-dt * self.pvol[b, p] * 4.0 * inv_dx * inv_dx * tau
+                + self.pm[b, p] * self.C[b, fi, p])
+
+    @ti.func
+    def _stencil(self, xp):
+        """Lower node of the 3x3x3 stencil of position xp, its offset fx (cells) and the
+        quadratic B-spline weights per axis of stencil offsets 0, 1, 2."""
+        Xp = (xp - ti.Vector(ti.static(self.origin))) * ti.static(1.0 / self.dx)
+        base = ti.cast(ti.floor(Xp - 0.5), ti.i32)
+        fx = Xp - ti.cast(base, float)
+        return base, fx, 0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2
+
+    @ti.func
+    def _stencil_grad(self, fx):
+        """Derivatives dW/dfx of the three B-spline weights per axis (offsets 0, 1, 2)."""
+        return fx - 1.5, 2.0 * (1.0 - fx), fx - 0.5
+
+    @ti.func
+    def _pick(self, w0, w1, w2, off):
+        """Per-axis factors (w_off0[0], w_off1[1], w_off2[2]) of the node at stencil offset
+        off, a runtime index (the autodiff-mode stencil loops are not unrolled: they compile
+        in a fraction of the time)."""
+        r = ti.Vector.zero(float, 3)
+        for a in ti.static(range(3)):
+            r[a] = ti.select(off[a] == 0, w0[a], ti.select(off[a] == 1, w1[a], w2[a]))
+        return r
+
+    @ti.func
+    def _wgrad(self, wa, da):
+        """Gradient (1/m) with respect to x_p of the node weight wa[0] wa[1] wa[2], from the
+        per-axis factors wa and their derivatives da (per cell)."""
+        return ti.static(1.0 / self.dx) * ti.Vector([da[0] * wa[1] * wa[2],
+                                                     wa[0] * da[1] * wa[2],
+                                                     wa[0] * wa[1] * da[2]])
+
+    @ti.func
+    def _p2g_scatter_ad(self, b, p, fi):
+        """Autodiff P2G of particle p from aff, mom (see _p2g_stress), atomic +=; its adjoint
+        is _p2g_adjoint, written out (Taichi's adjoint of this stencil compiles for minutes
+        unrolled and is wrong as a runtime loop in taichi 1.7)."""
+        dx = ti.static(self.dx)
+        base, fx, w0, w1, w2 = self._stencil(self.x[b, fi, p])
+        mp = self.pm[b, p]
+        md = mp * self.pmat[b, p][PM_DRAG]
+        aff = self.aff[b, p]
+        mv = self.mom[b, p]
+        for i, j, k in ti.ndrange(3, 3, 3):
+            off = ti.Vector([i, j, k])
+            dpos = (ti.cast(off, float) - fx) * dx
+            wa = self._pick(w0, w1, w2, off)
+            wt = wa[0] * wa[1] * wa[2]
+            self._scatter(b, base + off, wt * (mv + aff @ dpos), wt * mp, wt * md)
+
     @ti.func
     def _drive(self, n, dt, settle, omega):
         """sin, cos of omega t' at t' = t - settle before step n (the lattice's convention);
@@ -412,16 +521,12 @@ class MPMEngine(SteppedEngine):
     @ti.func
     def _p2g_particle(self, b, p, fi, dt, sn, cs):
         """Scatter particle p's mass, momentum, affine momentum and stress to its 27 nodes."""
-        o = ti.Vector(ti.static(self.origin))
-        inv_dx, dx = ti.static(1.0 / self.dx, self.dx)
-        Xp = (self.x[b, fi, p] - o) * inv_dx
-        base = ti.cast(ti.floor(Xp - 0.5), ti.i32)
-        fx = Xp - ti.cast(base, float)
-        w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
-        tau = self._stress(b, p, fi, sn, cs)
+        dx = ti.static(self.dx)
+        base, fx, w0, w1, w2 = self._stencil(self.x[b, fi, p])
+        w = [w0, w1, w2]
         mp = self.pm[b, p]
         # MLS-MPM: momentum m v + (m C - dt V0 (4 / dx^2) tau) (x_i - x_p)
-        affine = -dt * self.pvol[b, p] * 4.0 * inv_dx * inv_dx * tau + mp * self.C[b, fi, p]
+        affine = self._affine(b, p, fi, dt, sn, cs)
         mv = mp * self.v[b, fi, p]
         md = mp * self.pmat[b, p][PM_DRAG]
         for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
@@ -455,9 +560,11 @@ class MPMEngine(SteppedEngine):
         m = self.gm[b, i, j, k]
         if m > 0:
             v = self.gmv[b, i, j, k] / m
-            # drag (implicit: v / (1 + gamma dt), gamma the mass-weighted particle rate)
-            v = v / (1.0 + dt * self.gdrag[b, i, j, k] / m)
             v[2] -= dt * g
+            # drag, implicit on the velocity after all forces: v / (1 + gamma dt), gamma the
+            # mass-weighted particle rate (so that a body at rest feels none of it; applied
+            # before gravity, it would scale the load a static body carries by 1 + gamma dt)
+            v = v / (1.0 + dt * self.gdrag[b, i, j, k] / m)
             if self.gfix[b, i, j, k] != 0:
                 v = ti.Vector.zero(float, 3)
             if ti.static(self._floor):
@@ -496,44 +603,185 @@ class MPMEngine(SteppedEngine):
     def _g2p(self, n: ti.i32, fi: ti.i32, fo: ti.i32, dt: float, lim2: float):
         for b, p in self.x0:
             if p < self.n_p[b] and self.status[b] == OK:
-                o = ti.Vector(ti.static(self.origin))
-                inv_dx, dx = ti.static(1.0 / self.dx, self.dx)
-                G = ti.static(self.G)
                 xp = self.x[b, fi, p]
-                Xp = (xp - o) * inv_dx
-                base = ti.cast(ti.floor(Xp - 0.5), ti.i32)
-                fx = Xp - ti.cast(base, float)
-                w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
                 nv = ti.Vector.zero(float, 3)
                 nC = ti.Matrix.zero(float, 3, 3)
-                for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
-                    off = ti.Vector([i, j, k])
-                    dpos = (ti.cast(off, float) - fx) * dx
-                    wt = w[i][0] * w[j][1] * w[k][2]
-                    g = base + off
-                    gv = self.gv[b, g[0], g[1], g[2]]
-                    nv += wt * gv
-                    nC += 4.0 * inv_dx * inv_dx * wt * gv.outer_product(dpos)
+                if ti.static(self._ad):
+                    nv, nC = self.vnew[b, p], self.Cnew[b, p]     # from _g2p_gather
+                else:
+                    nv, nC = self._gather(b, xp)
                 xn = xp + dt * nv
                 Fn = (ti.Matrix.identity(float, 3) + dt * nC) @ self.F[b, fi, p]
-                if self.pmat[b, p][PM_KIND] != SOLID:
-                    # a fluid keeps only its volume ratio J: F = J^(1/3) I
-                    Fn = ti.pow(Fn.determinant(), 1.0 / 3.0) * ti.Matrix.identity(float, 3)
+                if ti.static(self.fluid):
+                    if self.pmat[b, p][PM_KIND] != SOLID:
+                        # a fluid keeps only its volume ratio J: F = J^(1/3) I
+                        Fn = ti.pow(Fn.determinant(), 1.0 / 3.0) * ti.Matrix.identity(float, 3)
                 self.x[b, fo, p] = xn
                 self.v[b, fo, p] = nv
                 self.C[b, fo, p] = nC
                 self.F[b, fo, p] = Fn
-                # failure: NaN/inf, a displacement past runaway_limit, or leaving the grid
-                Xn = (xn - o) * inv_dx
-                d = xn - self.x0[b, p]
-                d2 = d.dot(d)
-                if self._is_nonfinite(d2) or self._is_nonfinite(Fn.determinant()):
-                    self.status[b] = NONFINITE
-                    self.fail_step[b] = n + 1
-                elif (d2 > lim2 or Xn.min() < 1.0 or Xn[0] > G[0] - 2 or Xn[1] > G[1] - 2
-                      or Xn[2] > G[2] - 2):
-                    self.status[b] = RUNAWAY
-                    self.fail_step[b] = n + 1
+                if ti.static(not self._ad):      # (autodiff: the separate kernel _check)
+                    self._fail_check(b, p, n, xn, Fn, lim2)
+
+    @ti.kernel
+    def _check(self, n: ti.i32, fo: ti.i32, lim2: float):
+        # autodiff only: the failure test of G2P on frame fo (not differentiated)
+        for b, p in self.x0:
+            if p < self.n_p[b] and self.status[b] == OK:
+                self._fail_check(b, p, n, self.x[b, fo, p], self.F[b, fo, p], lim2)
+
+    @ti.func
+    def _fail_check(self, b, p, n, xn, Fn, lim2):
+        """Failure of pair b after step n: NaN/inf, a displacement past runaway_limit, or a
+        particle leaving the grid."""
+        G = ti.static(self.G)
+        Xn = (xn - ti.Vector(ti.static(self.origin))) * ti.static(1.0 / self.dx)
+        d = xn - self.x0[b, p]
+        d2 = d.dot(d)
+        if self._is_nonfinite(d2) or self._is_nonfinite(Fn.determinant()):
+            self.status[b] = NONFINITE
+            self.fail_step[b] = n + 1
+        elif (d2 > lim2 or Xn.min() < 1.0 or Xn[0] > G[0] - 2 or Xn[1] > G[1] - 2
+              or Xn[2] > G[2] - 2):
+            self.status[b] = RUNAWAY
+            self.fail_step[b] = n + 1
+
+    @ti.func
+    def _gather(self, b, xp):
+        """Velocity v and APIC matrix C = (4 / dx^2) sum w v_i (x_i - x_p)^T at xp from the
+        grid, the stencil unrolled."""
+        inv_dx, dx = ti.static(1.0 / self.dx, self.dx)
+        base, fx, w0, w1, w2 = self._stencil(xp)
+        w = [w0, w1, w2]
+        nv = ti.Vector.zero(float, 3)
+        nC = ti.Matrix.zero(float, 3, 3)
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            off = ti.Vector([i, j, k])
+            dpos = (ti.cast(off, float) - fx) * dx
+            wt = w[i][0] * w[j][1] * w[k][2]
+            g = base + off
+            gv = self.gv[b, g[0], g[1], g[2]]
+            nv += wt * gv
+            nC += 4.0 * inv_dx * inv_dx * wt * gv.outer_product(dpos)
+        return nv, nC
+
+    @ti.kernel
+    def _g2p_gather(self, fi: ti.i32):
+        # autodiff only: _gather into the fields vnew, Cnew (zeroed by _clear_grid); adjoint:
+        # _gather_adjoint
+        for b, p in self.x0:
+            if p < self.n_p[b] and self.status[b] == OK:
+                inv_dx, dx = ti.static(1.0 / self.dx, self.dx)
+                base, fx, w0, w1, w2 = self._stencil(self.x[b, fi, p])
+                for i, j, k in ti.ndrange(3, 3, 3):
+                    off = ti.Vector([i, j, k])
+                    dpos = (ti.cast(off, float) - fx) * dx
+                    wa = self._pick(w0, w1, w2, off)
+                    wt = wa[0] * wa[1] * wa[2]
+                    g = base + off
+                    gv = self.gv[b, g[0], g[1], g[2]]
+                    self.vnew[b, p] += wt * gv
+                    self.Cnew[b, p] += 4.0 * inv_dx * inv_dx * wt * gv.outer_product(dpos)
+
+    @ti.kernel
+    def _p2g_adjoint(self, fi: ti.i32):
+        # adjoint of _p2g (autodiff variant): node adjoints of gmv, gm, gdrag -> mom, aff and
+        # x[fi]; with dpos = x_i - x_p, d/dx_p of wt (mom + aff dpos) is grad(wt) (...) - wt aff
+        for b, p in self.x0:
+            if p < self.n_p[b] and self.status[b] == OK:
+                dx = ti.static(self.dx)
+                base, fx, w0, w1, w2 = self._stencil(self.x[b, fi, p])
+                d0, d1, d2 = self._stencil_grad(fx)
+                mp = self.pm[b, p]
+                md = mp * self.pmat[b, p][PM_DRAG]
+                aff, mv = self.aff[b, p], self.mom[b, p]
+                g_mom = ti.Vector.zero(float, 3)
+                g_aff = ti.Matrix.zero(float, 3, 3)
+                g_x = ti.Vector.zero(float, 3)
+                for i, j, k in ti.ndrange(3, 3, 3):
+                    off = ti.Vector([i, j, k])
+                    dpos = (ti.cast(off, float) - fx) * dx
+                    wa = self._pick(w0, w1, w2, off)
+                    wt = wa[0] * wa[1] * wa[2]
+                    g = base + off
+                    Gv = self.gmv.grad[b, g[0], g[1], g[2]]
+                    s = (Gv.dot(mv + aff @ dpos) + self.gm.grad[b, g[0], g[1], g[2]] * mp
+                         + self.gdrag.grad[b, g[0], g[1], g[2]] * md)
+                    g_mom += wt * Gv
+                    g_aff += wt * Gv.outer_product(dpos)
+                    gw = self._wgrad(wa, self._pick(d0, d1, d2, off))
+                    g_x += gw * s - wt * (aff.transpose() @ Gv)
+                self.mom.grad[b, p] += g_mom
+                self.aff.grad[b, p] += g_aff
+                self.x.grad[b, fi, p] += g_x
+
+    @ti.kernel
+    def _p2g_stress_adjoint(self, n: ti.i32, fi: ti.i32, dt: float, settle: float,
+                            omega: float):
+        # adjoint of _p2g_stress: aff, mom adjoints -> F, C, v of frame fi and the drive pact.
+        # aff = -dt V0 (4 / dx^2) tau + m C, tau = mu s F F^T - mu s^3 I
+        # + lambda s^3 (ln J - 3 ln s) I (= _solid_stress), s = 1 + a0 sin + a1 cos
+        for b, p in self.x0:
+            if p < self.n_p[b] and self.status[b] == OK:
+                inv_dx = ti.static(1.0 / self.dx)
+                sn, cs = self._drive(n, dt, settle, omega)
+                q = self.pmat[b, p]
+                a = self.pact[b, p]
+                s = 1.0 + a[0] * sn + a[1] * cs
+                Fp = self.F[b, fi, p]
+                mp = self.pm[b, p]
+                A = self.aff.grad[b, p]
+                T = -dt * self.pvol[b, p] * 4.0 * inv_dx * inv_dx * A      # d loss / d tau
+                trT = T.trace()
+                mu, lam = q[PM_MU], q[PM_LAM]
+                ln_js = ti.log(Fp.determinant()) - 3.0 * ti.log(s)
+                self.C.grad[b, fi, p] += mp * A
+                self.v.grad[b, fi, p] += mp * self.mom.grad[b, p]
+                self.F.grad[b, fi, p] += (mu * s * (T + T.transpose()) @ Fp
+                                          + lam * s ** 3 * trT * Fp.inverse().transpose())
+                g_s = (mu * ((Fp @ Fp.transpose()) * T).sum() - 3.0 * mu * s * s * trT
+                       + lam * 3.0 * s * s * (ln_js - 1.0) * trT)
+                self.pact.grad[b, p] += g_s * ti.Vector([sn, cs])
+
+    @ti.kernel
+    def _g2p_adjoint(self, fi: ti.i32, fo: ti.i32, dt: float):
+        # adjoint of _g2p (autodiff variant): x_o = x_i + dt vnew, v_o = vnew, C_o = Cnew,
+        # F_o = (I + dt Cnew) F_i
+        for b, p in self.x0:
+            if p < self.n_p[b] and self.status[b] == OK:
+                gx = self.x.grad[b, fo, p]
+                gF = self.F.grad[b, fo, p]
+                Fi = self.F[b, fi, p]
+                self.x.grad[b, fi, p] += gx
+                self.vnew.grad[b, p] += dt * gx + self.v.grad[b, fo, p]
+                self.Cnew.grad[b, p] += self.C.grad[b, fo, p] + dt * gF @ Fi.transpose()
+                self.F.grad[b, fi, p] += (ti.Matrix.identity(float, 3)
+                                          + dt * self.Cnew[b, p]).transpose() @ gF
+
+    @ti.kernel
+    def _gather_adjoint(self, fi: ti.i32):
+        # adjoint of _g2p_gather: vnew, Cnew adjoints -> grid velocity adjoints (atomic) and
+        # x[fi]; Cnew = (4 / dx^2) sum wt gv dpos^T, dpos = x_i - x_p
+        for b, p in self.x0:
+            if p < self.n_p[b] and self.status[b] == OK:
+                inv_dx, dx = ti.static(1.0 / self.dx, self.dx)
+                base, fx, w0, w1, w2 = self._stencil(self.x[b, fi, p])
+                d0, d1, d2 = self._stencil_grad(fx)
+                Gv = self.vnew.grad[b, p]
+                GC = 4.0 * inv_dx * inv_dx * self.Cnew.grad[b, p]
+                g_x = ti.Vector.zero(float, 3)
+                for i, j, k in ti.ndrange(3, 3, 3):
+                    off = ti.Vector([i, j, k])
+                    dpos = (ti.cast(off, float) - fx) * dx
+                    wa = self._pick(w0, w1, w2, off)
+                    wt = wa[0] * wa[1] * wa[2]
+                    g = base + off
+                    gv = self.gv[b, g[0], g[1], g[2]]
+                    self.gv.grad[b, g[0], g[1], g[2]] += wt * (Gv + GC @ dpos)
+                    s = Gv.dot(gv) + gv.dot(GC @ dpos)
+                    gw = self._wgrad(wa, self._pick(d0, d1, d2, off))
+                    g_x += gw * s - wt * (GC.transpose() @ gv)
+                self.x.grad[b, fi, p] += g_x
 
     @ti.kernel
     def _trace_kernel(self, f: ti.i32):
@@ -559,34 +807,58 @@ class MPMEngine(SteppedEngine):
 
     def substep(self, n: int) -> None:
         """One step n -> n + 1 of every live pair: P2G, grid update, G2P."""
+        if self._ad:
+            self.step_frames(n, *self._frames(n))
+            return
         p, c, dt = self.preset, self._consts(), self.dt
         fi, fo = self._frames(n)
-        if self._ad:
-            self._clear_grid()
         self._p2g(n, fi, dt, c["settle"], c["omega"])
         self._grid_update(dt, c["g"], p.static_friction, p.dynamic_friction, p.floor_height)
         self._g2p(n, fi, fo, dt, c["lim2"])
 
+    def _grid_args(self):
+        p, c = self.preset, self._consts()
+        return self.dt, c["g"], p.static_friction, p.dynamic_friction, p.floor_height
+
+    def _recompute_grid(self, n: int, fi: int) -> None:
+        """Autodiff: clear the grid (the kernels accumulate), rebuild it from frame fi and
+        gather the grid velocities back to the particles (vnew, Cnew)."""
+        c, dt = self._consts(), self.dt
+        self._clear_grid()
+        self._p2g_stress(n, fi, dt, c["settle"], c["omega"])
+        self._p2g(n, fi, dt, c["settle"], c["omega"])
+        self._grid_update(*self._grid_args())
+        self._g2p_gather(fi)
+
+    def step_frames(self, n: int, fi: int, fo: int) -> None:
+        """Autodiff (tape_steps > 0): step n (drive time n dt) from frame fi to frame fo."""
+        self._recompute_grid(n, fi)
+        self._g2p(n, fi, fo, self.dt, self._consts()["lim2"])
+        self._check(n, fo, self._consts()["lim2"])
+
+    def step_frames_grad(self, n: int, fi: int, fo: int) -> None:
+        """Adjoint of step_frames: frame fo's adjoint into frame fi's and the drive's (pact).
+        The grid is not kept per step: it is recomputed, then the kernels' adjoints run in
+        reverse (DiffTaichi's checkpointing)."""
+        c, dt = self._consts(), self.dt
+        self._recompute_grid(n, fi)
+        self._g2p_adjoint(fi, fo, dt)
+        self._gather_adjoint(fi)
+        self._grid_update.grad(*self._grid_args())
+        self._p2g_adjoint(fi)
+        self._p2g_stress_adjoint(n, fi, dt, c["settle"], c["omega"])
+
     def _make_tape_step(self):
-        """A step for ti.ad.Tape: the grid is not kept per step, so its backward pass recomputes
-        the grid (clear, P2G, grid update) and then runs the kernels' adjoints in reverse."""
+        """A step for ti.ad.Tape (step_frames, with step_frames_grad as its adjoint)."""
         eng = self
 
         @ti.ad.grad_replaced
         def step(n):
-            eng.substep(n)
+            eng.step_frames(n, *eng._frames(n))
 
         @ti.ad.grad_for(step)
         def step_grad(n):
-            p, c, dt = eng.preset, eng._consts(), eng.dt
-            fi, fo = eng._frames(n)
-            eng._clear_grid()
-            eng._p2g(n, fi, dt, c["settle"], c["omega"])
-            eng._grid_update(dt, c["g"], p.static_friction, p.dynamic_friction, p.floor_height)
-            eng._g2p.grad(n, fi, fo, dt, c["lim2"])
-            eng._grid_update.grad(dt, c["g"], p.static_friction, p.dynamic_friction,
-                                  p.floor_height)
-            eng._p2g.grad(n, fi, dt, c["settle"], c["omega"])
+            eng.step_frames_grad(n, *eng._frames(n))
 
         return step
 
