@@ -135,13 +135,16 @@ class Simulator:
             raise SimulationError(f"{len(morphs)} morphologies but {phases.shape[0]} phase arrays")
         if not np.all(np.isfinite(phases)):
             raise SimulationError("phases contain NaN or inf")
-        for m in morphs:
-            m.validate()
+        # a population repeats the same few morphology objects: check and derive each once
+        unique = {id(m): m for m in morphs}
+        per = {k: (m.validate().materials, m.fixed, free_end_weights(m, self.preset.free_end))
+               for k, m in unique.items()}
+        rows = [per[id(m)] for m in morphs]
         return BatchInput(
-            materials=np.stack([m.materials for m in morphs]),
-            fixed=np.stack([m.fixed for m in morphs]),
+            materials=np.stack([r[0] for r in rows]),
+            fixed=np.stack([r[1] for r in rows]),
             phases=np.ascontiguousarray(phases),
-            free_end=np.stack([free_end_weights(m, self.preset.free_end) for m in morphs]),
+            free_end=np.stack([r[2] for r in rows]),
         )
 
     def run(self, morphologies, phases) -> BatchResult:

@@ -655,8 +655,8 @@ class VoxelBodyEngine(Engine):
                     self.last[u1, b, k] = self.last[u0, b, k]
                 self.small[u1, b, k] = small
                 # back to world axes: undo the alignment, voxel 1's rotation, the permutation
-                if small == 0:
-                    R1 = R1 @ rot_matrix(qa).transpose()
+                if small == 0:                        # R(q1) R(qa)^T = R(q1 conj(qa))
+                    R1 = rot_matrix(qmul(q1, qconj(qa)))
                 f1w = to_orig(ax, R1 @ F1)
                 f2w = -f1w
                 if m1 != m2:
