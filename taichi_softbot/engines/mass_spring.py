@@ -382,6 +382,16 @@ class MassSpringEngine(SteppedEngine):
                 self.v[b, i] = vn
                 self.x[b, i] = xn
 
+    @ti.func
+    def _trace_pair(self, b):
+        """trace_now[b] = the free end: the trace-weighted mean of pair b's nodes now."""
+        tr = ti.Vector([0.0, 0.0, 0.0])
+        for i in range(self.N):
+            w = self.weight[b, i]
+            if w != 0:
+                tr += w * self.x[b, i]
+        self.trace_now[b] = tr
+
     @ti.kernel
     def _advance(self, n0: ti.i32, n1: ti.i32, dt: float, settle: float, omega: float, g: float,
                  lim2: float, mu_s: float, mu_d: float, floor_z: float):
@@ -393,12 +403,7 @@ class MassSpringEngine(SteppedEngine):
             for n in range(n0, n1):
                 if self.status[b] == OK:
                     self._step(b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z)
-            tr = ti.Vector([0.0, 0.0, 0.0])
-            for i in range(self.N):
-                w = self.weight[b, i]
-                if w != 0:
-                    tr += w * self.x[b, i]
-            self.trace_now[b] = tr
+            self._trace_pair(b)
 
     @ti.kernel
     def _advance_record(self, n0: ti.i32, j0: ti.i32, count: ti.i32, xs: ti.template(),
@@ -419,12 +424,7 @@ class MassSpringEngine(SteppedEngine):
                     xs[j0 + q + 1, b, i] = self.x[b, i]
                     vs[j0 + q + 1, b, i] = self.v[b, i]
                     fs[j0 + q, b, i] = self.f_rec[b, i]
-            tr = ti.Vector([0.0, 0.0, 0.0])
-            for i in range(self.N):
-                w = self.weight[b, i]
-                if w != 0:
-                    tr += w * self.x[b, i]
-            self.trace_now[b] = tr
+            self._trace_pair(b)
 
     def advance(self, n_steps: int) -> None:
         """Advance every live pair by n_steps steps (after `reset` or `run`)."""
