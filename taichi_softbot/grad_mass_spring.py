@@ -32,7 +32,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from .engines.base import NONFINITE, OK, RUNAWAY, BatchInput, sample_times
+from .engines.base import NONFINITE, OK, RUNAWAY, BatchInput, drive_phase, sample_times
 from .engines.lattice import BODY_DIRS, EDGE_DIRS, FACE_DIRS, _voxel_springs, spring_constants
 from .engines.mass_spring import NP_INV_M, N_NODE_PARAMS, MassSpringEngine, rest_length, \
     spring_force
@@ -130,7 +130,7 @@ class LatticeAD:
     def drive_table(self, n0: ti.i32, count: ti.i32, dt: float, settle: float, omega: float):
         """tab[t] = the drive of step n0 + t (the engine's function: the same bits)."""
         for t in range(count):
-            sn, cs = self.eng._drive(n0 + t, dt, settle, omega)
+            sn, cs = drive_phase(n0 + t, dt, settle, omega)
             self.tab[t] = ti.Vector([sn, cs])
 
     # ---- the step, split at the force: slot a -> slot c, drive tab[t] ---------------------

@@ -9,6 +9,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
+import taichi as ti
 
 from ..preset import Preset
 
@@ -64,6 +65,18 @@ class Engine(ABC):
         that blows up (that pair's status says so, the others are unaffected)."""
 
 
+@ti.func
+def drive_phase(n, dt, settle, omega):
+    """(sin w t', cos w t') of the actuation before step n, t' = n dt - settle_time (t before
+    the step: Voxelyze's one-step lag); (0, 0), i.e. rest size, during the settle phase."""
+    t = ti.cast(n, float) * dt - settle
+    sn, cs = 0.0, 0.0
+    if t >= 0:
+        sn = ti.sin(omega * t)
+        cs = ti.cos(omega * t)
+    return sn, cs
+
+
 def pair_loop_spread() -> int:
     """Iterations per pair of a kernel's outer loop when each pair is one serial task.
 
@@ -72,8 +85,6 @@ def pair_loop_spread() -> int:
     B < 1024 pairs would run on one thread. Looping over B * 512 indices and working on every
     512th spreads the pairs evenly over the threads; on GPUs each index is a thread, so 1.
     """
-    import taichi as ti
-
     return 512 if ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64) else 1
 
 

@@ -16,7 +16,8 @@ import taichi as ti
 
 from ..errors import SimulationError
 from . import ENGINES
-from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, pair_loop_spread
+from .base import (NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, drive_phase,
+                   pair_loop_spread)
 from .lattice import BODY_DIRS, EDGE_DIRS, FACE_DIRS, build_lattice, contact_candidates, stable_dt
 
 # per-node parameters (rates per unit mass; see _pack): 1/m, ground + linear drag rate,
@@ -301,17 +302,6 @@ class MassSpringEngine(SteppedEngine):
                     self.f[b, n2 + a] = self.f[b, n2 + a] + fv
 
     @ti.func
-    def _drive(self, n, dt, settle, omega):
-        """(sin w t', cos w t') of the drive for step n, t' = n dt - settle_time: t before the
-        step (Voxelyze's one-step lag); (0, 0) during the settle phase (drive off)."""
-        t = ti.cast(n, float) * dt - settle
-        sn, cs = 0.0, 0.0
-        if t >= 0:
-            sn = ti.sin(omega * t)
-            cs = ti.cos(omega * t)
-        return sn, cs
-
-    @ti.func
     def _node_update(self, xi, vi, fi, npar, dt, g, mu_s, mu_d, floor_z):
         """New (x, v) of a movable node from its start-of-step state and total spring (and
         contact) force fi: external forces (gravity, drag, floor), then symplectic Euler.
@@ -346,7 +336,7 @@ class MassSpringEngine(SteppedEngine):
     @ti.func
     def _step(self, b, n, dt, settle, omega, g, lim2, mu_s, mu_d, floor_z):
         # drive: rest length l0 (1 + sum_v w_v a sin(w t' + 2 pi phi_v)) = l0 + rs sin + rc cos
-        sn, cs = self._drive(n, dt, settle, omega)
+        sn, cs = drive_phase(n, dt, settle, omega)
         if ti.static(self._collide):
             self._collisions(b, sn, cs)
         # One pass over the nodes in index order. Node i's springs go to higher nodes j, so when

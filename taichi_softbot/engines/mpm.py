@@ -25,7 +25,8 @@ import taichi as ti
 from ..errors import SimulationError
 from ..materials import material
 from . import ENGINES
-from .base import NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, pair_loop_spread
+from .base import (NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, drive_phase,
+                   pair_loop_spread)
 from .mpm_fluid import TAIT_GAMMA, bulk_modulus, fluid_particles, viscous_dt_limit
 
 # per-particle material record: mu, lambda (solid) or mu_f, K (fluid); kind; drag rate 1/s
@@ -431,7 +432,7 @@ class MPMEngine(SteppedEngine):
             for k in range(self.batch_size * ti.static(self._spread)):
                 b = k // ti.static(self._spread)
                 if k % ti.static(self._spread) == 0 and self.status[b] == OK:
-                    sn, cs = self._drive(n, dt, settle, omega)
+                    sn, cs = drive_phase(n, dt, settle, omega)
                     lo = ti.Vector([self.G[0], self.G[1], self.G[2]])
                     hi = ti.Vector([0, 0, 0])
                     for p in range(self.n_p[b]):
@@ -445,7 +446,7 @@ class MPMEngine(SteppedEngine):
         # autodiff only: each particle's affine momentum and momentum for _p2g
         for b, p in self.x0:
             if p < self.n_p[b] and self.status[b] == OK:
-                sn, cs = self._drive(n, dt, settle, omega)
+                sn, cs = drive_phase(n, dt, settle, omega)
                 self.aff[b, p] = self._affine(b, p, fi, dt, sn, cs)
                 self.mom[b, p] = self.pm[b, p] * self.v[b, fi, p]
 
@@ -506,17 +507,6 @@ class MPMEngine(SteppedEngine):
             wa = self._pick(w0, w1, w2, off)
             wt = wa[0] * wa[1] * wa[2]
             self._scatter(b, base + off, wt * (mv + aff @ dpos), wt * mp, wt * md)
-
-    @ti.func
-    def _drive(self, n, dt, settle, omega):
-        """sin, cos of omega t' at t' = t - settle before step n (the lattice's convention);
-        (0, 0), i.e. s = 1, during the settle phase."""
-        t = ti.cast(n, float) * dt - settle
-        sn, cs = 0.0, 0.0
-        if t >= 0:
-            sn = ti.sin(omega * t)
-            cs = ti.cos(omega * t)
-        return sn, cs
 
     @ti.func
     def _p2g_particle(self, b, p, fi, dt, sn, cs):
@@ -724,7 +714,7 @@ class MPMEngine(SteppedEngine):
         for b, p in self.x0:
             if p < self.n_p[b] and self.status[b] == OK:
                 inv_dx = ti.static(1.0 / self.dx)
-                sn, cs = self._drive(n, dt, settle, omega)
+                sn, cs = drive_phase(n, dt, settle, omega)
                 q = self.pmat[b, p]
                 a = self.pact[b, p]
                 s = 1.0 + a[0] * sn + a[1] * cs
