@@ -101,16 +101,23 @@ def test_uniform_expansion_moves_the_free_end_by_strain_times_length():
     assert dx == pytest.approx(0.185 * p.actuation_amplitude, rel=0.05)
 
 
+def loose_block(anchor_z: int, name: str) -> Morphology:
+    """A free 2x2x2 passive block at x = 3..4 of a 6x3x3 canvas, not touching the one clamped
+    voxel (0, 0, anchor_z) that makes the morphology valid: a body moved only by external
+    forces."""
+    mats = np.zeros((6, 3, 3), np.uint8)
+    mats[0, 0, anchor_z] = 1
+    mats[3:5, 0:2, 0:2] = 1
+    fr = np.zeros(mats.shape, bool)
+    fr[0, 0, anchor_z] = True
+    return Morphology(mats, fixed_region=fr, name=name)
+
+
 def test_fluid_drag_and_ground_damping_terminal_velocity():
     # a 2x2x2 block not connected to its clamped voxel falls; terminal speed where weight
     # equals drag: quadratic 0.5 rho C_d A v^2 on the bottom face plus linear 3 mu / L per
     # exposed area, and (second case) the ground dashpots 2 zeta sqrt(m E L) per voxel
-    mats = np.zeros((6, 3, 3), np.uint8)
-    mats[0, 0, 0] = 1
-    mats[3:5, 0:2, 0:2] = 1
-    fr = np.zeros(mats.shape, bool)
-    fr[0, 0, 0] = True
-    m = Morphology(mats, fixed_region=fr, name="drop")
+    m = loose_block(anchor_z=0, name="drop")
     L, mg = PHYS.voxel_size, 8 * PHYS.voxel_mass * PHYS.gravity
     c_lin = 3 * PHYS.viscosity / L * 24 * L * L
     for gd, rho_f in [(0.0, 1000.0), (0.01, 0.0)]:
@@ -242,17 +249,12 @@ def test_f32_agrees_with_f64():
 def test_floor_friction_stops_a_sliding_block_at_the_coulomb_distance():
     # a 2x2x2 block (not connected to its clamped voxel) on the floor, launched along x at
     # v0: Coulomb friction decelerates it at mu_d g, so it stops after v0^2 / (2 mu_d g)
-    mats = np.zeros((6, 3, 3), np.uint8)
-    mats[0, 0, 2] = 1
-    mats[3:5, 0:2, 0:2] = 1
-    fr = np.zeros(mats.shape, bool)
-    fr[0, 0, 2] = True
-    m = Morphology(mats, fixed_region=fr, name="slide")
+    m = loose_block(anchor_z=2, name="slide")
     p = PHYS.replace(settle_time=0.0, duration=0.1, floor=True, floor_height=0.0,
                      global_damping=0.0, viscosity=0.0, fluid_density=0.0, free_end=[3, 0, 0])
     backend.init("cpu", "f64")
-    eng = MassSpringEngine(p, 1, mats.shape)
-    eng.reset(Simulator(p).prepare(m, np.zeros((1,) + mats.shape)))
+    eng = MassSpringEngine(p, 1, m.shape)
+    eng.reset(Simulator(p).prepare(m, np.zeros((1,) + m.shape)))
     v0 = 0.1
     v = eng.v.to_numpy()
     moving = eng.nodep.to_numpy()[0, :, 0] > 0
