@@ -19,9 +19,10 @@ import numpy as np
 import taichi as ti
 
 from . import ENGINES
-from .base import NONFINITE, OK, RUNAWAY, BatchInput, Engine, RawResult, sample_times
-from .voxel_body_setup import (HORIZON, MorphSetup, build_setup, contact_pairs, material_table,
-                               partner_lists)
+from .base import (NONFINITE, OK, RUNAWAY, BatchInput, Engine, RawResult, pair_loop_spread,
+                   sample_times)
+from .voxel_body_setup import (HORIZON, LIST_MARGIN, MorphSetup, build_setup, contact_pairs,
+                               material_table, partner_lists)
 from ..materials import MATERIALS
 
 # Voxelyze's numerical constants (PREC_MED build of Vec3D.h / VXS_BondInternal.h)
@@ -35,6 +36,7 @@ DISCARD_ANGLE_RAD = 1e-7
 COS_PI_DISCARD = math.cos(math.pi - DISCARD_ANGLE_RAD)
 MIN_TEMP_FACT, MAX_TEMP_FACT = 0.1, 3.0      # Voxelyze's hard limits on a voxel's size
 REBUILD_MOVE = (HORIZON - 1.0) / 2.0         # rebuild contact lists after 0.5 L of motion
+REST_LIST_BYTES = 256 * 2 ** 20              # cap on the rest-candidate tables (else numpy)
 N_CONST = 16                                 # per material pair: see _pair_constants
 
 COLLISION_MODES = {"off": 0, "envelope": 1, "contact": 2}
@@ -277,6 +279,7 @@ class VoxelBodyEngine(Engine):
         self.fixed = ti.field(ti.i32, shape=(B, NV))
         self.phase = ti.Vector.field(2, real, shape=(B, NV), needs_grad=g)  # cos, sin of 2 pi phi
         self.few = ti.field(real, shape=(B, NV))          # free-end weight
+        self.flat = ti.field(ti.i32, shape=(B, NV))         # canvas index of voxel v
         self.pos0 = ti.field(vec3, shape=(B, NV))
         self.bond_of = ti.Vector.field(6, ti.i32, shape=(B, NV))
         self.exposed = ti.Vector.field(6, ti.i32, shape=(B, NV))
@@ -307,12 +310,21 @@ class VoxelBodyEngine(Engine):
         self.vconst = ti.Vector.field(8, real, shape=256)
         # contact partner lists (CSR per pair); capacity grows if ever needed
         self.cstart = ti.field(ti.i32, shape=(B, NV + 1))
+        # in-kernel list rebuilds (_relist): per distinct morphology of the batch its
+        # rest-candidate lists (rc_start, rc_other; see MorphSetup.rest_candidates)
+        self.morph_of = ti.field(ti.i32, shape=B)
+        self.ccount = ti.field(ti.i32, shape=(B, NV))
+        self.relist_code = ti.field(ti.i32, shape=B)
+        self.moved2 = ti.field(real, shape=B)
+        self.rc_start = self.rc_other = None
+        self._rc_key = None
         self.cap = 0
         self._alloc_contacts(8 * NV if preset.self_collision != "contact" else 24 * NV)
         self._setups: dict[bytes, MorphSetup] = {}
         self._initial_lists: dict[bytes, tuple] = {}
         self._batch_key = None
         self._table_key = None
+        self._spread = pair_loop_spread()
 
     # ---- allocation ---------------------------------------------------------------------
     def _alloc_contacts(self, cap: int) -> None:
@@ -460,15 +472,63 @@ class VoxelBodyEngine(Engine):
             self.exposed.from_numpy(exposed)
             self.bv.from_numpy(bv)
             self._flat = flat
+            self.flat.from_numpy(flat.astype(np.int32))
             self._nv_np = nv
             self._batch_key = bkey
-        valid = np.arange(NV)[None, :] < self._nv_np[:, None]
-        ph = np.take_along_axis(batch.phases.reshape(B, -1), self._flat, axis=1)
-        fe = np.take_along_axis(batch.free_end.reshape(B, -1), self._flat, axis=1)
-        ph = np.where(valid, ph, 0.0)
-        self.phase.from_numpy(np.stack([np.cos(2 * np.pi * ph), np.sin(2 * np.pi * ph)], axis=-1))
-        self.few.from_numpy(np.where(valid, fe, 0.0))
+            self._load_rest_lists(setups)
+        self._set_controls(np.ascontiguousarray(batch.phases.reshape(B, -1), dtype=np.float64),
+                           np.ascontiguousarray(batch.free_end.reshape(B, -1),
+                                                dtype=np.float64))
         return setups
+
+    def _load_rest_lists(self, setups) -> None:
+        """Upload the rest-candidate lists of the batch's distinct morphologies for _relist
+        (only with self-collision on, and only while they fit in REST_LIST_BYTES)."""
+        self._rc_ready = False
+        if self.preset.self_collision == "off":
+            return
+        mname = "envelope" if self.preset.self_collision == "envelope" else "contact"
+        index: dict[int, int] = {}
+        distinct = []
+        for s in setups:
+            if id(s) not in index:
+                index[id(s)] = len(distinct)
+                distinct.append(s)
+        lists = [s.rest_candidates(mname, self.preset.voxel_size) for s in distinct]
+        M, R = len(lists), max(max(len(o) for _, o in lists), 1)
+        if M * (R + self.NV + 1) * 4 > REST_LIST_BYTES:
+            return                                   # the numpy rebuild is used instead
+        if self.rc_start is None or self.rc_start.shape[0] < M or self.rc_other.shape[1] < R:
+            m_cap = max(M, self.rc_start.shape[0] if self.rc_start is not None else 0)
+            r_cap = max(R, self.rc_other.shape[1] if self.rc_other is not None else 0)
+            self.rc_start = ti.field(ti.i32, shape=(m_cap, self.NV + 1))
+            self.rc_other = ti.field(ti.i32, shape=(m_cap, r_cap))
+        st = np.zeros(self.rc_start.shape, dtype=np.int32)
+        ot = np.zeros(self.rc_other.shape, dtype=np.int32)
+        for m, (a, o) in enumerate(lists):
+            st[m, :len(a)] = a
+            ot[m, :len(o)] = o
+        self.rc_start.from_numpy(st)
+        self.rc_other.from_numpy(ot)
+        self.morph_of.from_numpy(np.array([index[id(s)] for s in setups], dtype=np.int32))
+        self._nvmax = max(s.nv for s in setups)
+        self._rc_ready = True
+
+    @ti.kernel
+    def _set_controls(self, ph: ti.types.ndarray(), fe: ti.types.ndarray()):
+        """phase[b, v] = (cos, sin) of 2 pi phi and few[b, v] = the free-end weight of voxel v,
+        from canvas-indexed arrays [B, nx*ny*nz] (phi in cycles; phi = 0, weight 0 past the
+        pair's voxels)."""
+        for b, v in self.phase:
+            cs = ti.Vector([1.0, 0.0])
+            w = 0.0
+            if v < self.nv[b]:
+                i = self.flat[b, v]
+                a = 2.0 * math.pi * ph[b, i]
+                cs = ti.Vector([ti.cos(a), ti.sin(a)])
+                w = fe[b, i]
+            self.phase[b, v] = cs
+            self.few[b, v] = w
 
     def _rebuild(self, setups, which, mode, first: bool, slot: int = 0) -> None:
         """(Re)build the contact lists of pairs `which` from their current state (Voxelyze's
@@ -500,35 +560,146 @@ class VoxelBodyEngine(Engine):
             self.cstart.from_numpy(self._first_np[0])
             self.cidx.from_numpy(self._first_np[1])
             return
-        for bb in which:
-            s = setups[bb]
-            pos = np.zeros((s.nv, 3))
-            sc = np.zeros(s.nv)
-            self._get_pair(slot, bb, pos, sc)
-            st, oth = partner_lists(contact_pairs(s, pos, sc, L, mname), s.nv)
-            if len(oth) > self.cap:                       # rare: grow, keeping the others
+        which = np.asarray(which, dtype=np.int32)
+        if self._rc_ready:
+            # in the kernel, from the rest-candidate lists; pairs moved too far (code 1) fall
+            # through to numpy below, a list over capacity (code 2) grows it and is redone
+            due = np.zeros(self.batch_size, dtype=np.int32)
+            due[which] = 1
+            self._relist(self.cidx, self.rc_start, self.rc_other, slot, due, self._nvmax, mode,
+                         self.cap)
+            code = self.relist_code.to_numpy()[which]
+            if (code == 2).any():
+                over = which[code == 2]
+                ends = self.cstart.to_numpy()[over, self._nv_np[over]]
                 old = self.cidx.to_numpy()
-                self._alloc_contacts(max(len(oth), 2 * self.cap))
+                self._alloc_contacts(max(int(ends.max()), 2 * self.cap))
                 new = np.zeros((self.batch_size, self.cap), dtype=np.int32)
                 new[:, :old.shape[1]] = old
                 self.cidx.from_numpy(new)
-            self._set_pair(self.cidx, bb, st, oth if len(oth) else np.zeros(1, np.int32),
-                           s.nv, len(oth))
+                due[:] = 0
+                due[over] = 1
+                self._relist(self.cidx, self.rc_start, self.rc_other, slot, due, self._nvmax,
+                             mode, self.cap)
+            which = which[code == 1]
+            if len(which) == 0:
+                return
+        # numpy: the due pairs' centres and sizes in one copy, their lists from a k-d tree,
+        # then all their rows written back in one launch
+        nvmax = max(setups[bb].nv for bb in which)
+        pos = np.zeros((len(which), nvmax, 3))
+        sc = np.zeros((len(which), nvmax))
+        self._get_pairs(slot, which, pos, sc, nvmax)
+        starts = np.zeros((len(which), self.NV + 1), dtype=np.int32)
+        parts, counts = [], np.zeros(len(which), dtype=np.int32)
+        for r, bb in enumerate(which):
+            s = setups[bb]
+            st, oth = partner_lists(contact_pairs(s, pos[r, :s.nv], sc[r, :s.nv], L, mname),
+                                    s.nv)
+            starts[r, :len(st)] = st
+            parts.append(oth)
+            counts[r] = len(oth)
+        need = int(counts.max())
+        if need > self.cap:                               # rare: grow, keeping the others
+            old = self.cidx.to_numpy()
+            self._alloc_contacts(max(need, 2 * self.cap))
+            new = np.zeros((self.batch_size, self.cap), dtype=np.int32)
+            new[:, :old.shape[1]] = old
+            self.cidx.from_numpy(new)
+        offset = np.zeros(len(which) + 1, dtype=np.int32)
+        offset[1:] = np.cumsum(counts)
+        flat = np.concatenate(parts) if offset[-1] else np.zeros(1, dtype=np.int32)
+        nv = np.array([setups[bb].nv for bb in which], dtype=np.int32)
+        self._set_pairs(self.cidx, which, starts, flat.astype(np.int32), offset, nv)
+
+    @ti.func
+    def _listed(self, t, b, v, u, mode: ti.template()):
+        """Whether voxels v and u of pair b go into each other's contact list now (slot t):
+        contact_pairs' test, on the same values in the same order."""
+        L = ti.static(self.preset.voxel_size)
+        lo = ti.min(u, v)
+        hi = ti.max(u, v)
+        d = self.pos[t, b, lo] - self.pos[t, b, hi]
+        d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        keep = d2 < ti.static((HORIZON * 1.5 * L) ** 2)
+        if ti.static(mode == 1):
+            sl = self.s[t, b, lo]
+            act = HORIZON * (sl + sl) * 0.5
+            keep = keep and d2 < act * act
+        return keep
 
     @ti.kernel
-    def _get_pair(self, t: ti.i32, b: ti.i32, pos: ti.types.ndarray(), sc: ti.types.ndarray()):
-        for v in range(self.nv[b]):
-            for c in ti.static(range(3)):
-                pos[v, c] = self.pos[t, b, v][c]
-            sc[v] = self.s[t, b, v]
+    def _relist(self, cidx: ti.template(), rcs: ti.template(), rco: ti.template(), t: ti.i32,
+                due: ti.types.ndarray(), nvmax: ti.i32, mode: ti.template(), cap: ti.i32):
+        """Contact lists of the due pairs from slot t, filtered from their rest-candidate
+        lists: count per voxel, offsets per pair, fill. relist_code[b]: 0 done, 1 a voxel has
+        moved LIST_MARGIN / 2 from rest (the candidates may miss a pair: left as it was), 2
+        over capacity cap (offsets written, partners not)."""
+        L = ti.static(self.preset.voxel_size)
+        lim2 = ti.static((0.5 * LIST_MARGIN * L) ** 2)
+        for b in range(self.batch_size):
+            self.moved2[b] = 0.0
+        for b, v in ti.ndrange(self.batch_size, nvmax):
+            if due[b] != 0 and v < self.nv[b]:
+                d = self.pos[t, b, v] - self.pos0[b, v]
+                ti.atomic_max(self.moved2[b], d.dot(d))
+        for b, v in ti.ndrange(self.batch_size, nvmax):
+            if due[b] != 0 and v < self.nv[b] and self.moved2[b] < lim2:
+                m = self.morph_of[b]
+                c = 0
+                for e in range(rcs[m, v], rcs[m, v + 1]):
+                    if self._listed(t, b, v, rco[m, e], mode):
+                        c += 1
+                self.ccount[b, v] = c
+        for k in range(self.batch_size * ti.static(self._spread)):
+            if k % ti.static(self._spread) != 0:
+                continue
+            b = k // ti.static(self._spread)
+            if due[b] != 0:
+                code = 1
+                if self.moved2[b] < lim2:
+                    acc = 0
+                    for v in range(self.nv[b]):
+                        self.cstart[b, v] = acc
+                        acc += self.ccount[b, v]
+                    self.cstart[b, self.nv[b]] = acc
+                    code = 0
+                    if acc > cap:
+                        code = 2
+                self.relist_code[b] = code
+        for b, v in ti.ndrange(self.batch_size, nvmax):
+            if due[b] != 0 and self.relist_code[b] == 0 and v < self.nv[b]:
+                m = self.morph_of[b]
+                w = self.cstart[b, v]
+                for e in range(rcs[m, v], rcs[m, v + 1]):
+                    u = rco[m, e]
+                    if self._listed(t, b, v, u, mode):
+                        cidx[b, w] = u
+                        w += 1
 
     @ti.kernel
-    def _set_pair(self, cidx: ti.template(), b: ti.i32, st: ti.types.ndarray(),
-                  oth: ti.types.ndarray(), nv: ti.i32, n: ti.i32):
-        for v in range(nv + 1):
-            self.cstart[b, v] = st[v]
-        for e in range(n):
-            cidx[b, e] = oth[e]
+    def _get_pairs(self, t: ti.i32, which: ti.types.ndarray(), pos: ti.types.ndarray(),
+                   sc: ti.types.ndarray(), nvmax: ti.i32):
+        """pos[r], sc[r] = centres and sizes (slot t) of pair which[r]."""
+        for r, v in ti.ndrange(which.shape[0], nvmax):
+            b = which[r]
+            if v < self.nv[b]:
+                for c in ti.static(range(3)):
+                    pos[r, v, c] = self.pos[t, b, v][c]
+                sc[r, v] = self.s[t, b, v]
+
+    @ti.kernel
+    def _set_pairs(self, cidx: ti.template(), which: ti.types.ndarray(),
+                   starts: ti.types.ndarray(), flat: ti.types.ndarray(),
+                   offset: ti.types.ndarray(), nv: ti.types.ndarray()):
+        """The contact lists (CSR) of pairs which[r]: starts[r], partners flat[offset[r]:..]."""
+        for r, v in ti.ndrange(which.shape[0], starts.shape[1]):
+            if v <= nv[r]:
+                self.cstart[which[r], v] = starts[r, v]
+        for r in range(which.shape[0]):
+            b = which[r]
+            for e in range(offset[r + 1] - offset[r]):
+                cidx[b, e] = flat[offset[r] + e]
 
     def _reset(self, S: int) -> None:
         self.trace = getattr(self, "trace", None)
@@ -853,8 +1024,12 @@ class VoxelBodyEngine(Engine):
     @ti.kernel
     def _pairs(self, trace: ti.template(), t1: ti.i32, nvmax: ti.i32, t: float,
                sample: ti.i32):
-        """Per pair, serially over its voxels: failure status, max speed, free-end sample."""
-        for b in range(self.batch_size):
+        """Per pair, serially over its voxels: failure status, max speed, free-end sample
+        (pairs spread over the CPU threads, see base.pair_loop_spread)."""
+        for k in range(self.batch_size * ti.static(self._spread)):
+            if k % ti.static(self._spread) != 0:
+                continue
+            b = k // ti.static(self._spread)
             if self.status[b] == OK:
                 code = 0
                 vmax2 = 0.0

@@ -19,6 +19,7 @@ from ..materials import material
 N_DIRS = 6
 NEARBY_HOPS = 3        # Voxelyze: int(CollisionHorizon * 1.5) bond hops are never in contact
 HORIZON = 2.0          # Voxelyze CollisionHorizon: candidates within 1.5*H*L, contact list < H*s_i
+LIST_MARGIN = 1.0      # voxel edges beyond 1.5*H*L of the rest-state candidates (rest_candidates)
 
 
 @dataclass
@@ -50,6 +51,28 @@ class MorphSetup:
             t = np.zeros((self.nv, self.nv), dtype=bool)
             t[keys // self.nv, keys % self.nv] = True
             self._tables[mode] = t
+        return t
+
+    def rest_candidates(self, mode: str, L: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-voxel lists (CSR: start [nv + 1], partners ascending) of the surface voxels that
+        can be in a voxel's contact list as long as no voxel is LIST_MARGIN / 2 edges from
+        rest: not excluded (see `excluded`) and closer than (1.5 H + LIST_MARGIN) L at rest.
+        (A pair farther apart at rest is then still farther than 1.5 H L.) Built once."""
+        key = ("rest", mode, float(L))
+        t = self._tables.get(key)
+        if t is None:
+            surf = np.flatnonzero(self.surface)
+            pairs = np.zeros((0, 2), dtype=np.int64)
+            if len(surf) > 1:
+                p0 = (self.coords[surf] + 0.5) * L
+                pr = cKDTree(p0).query_pairs(r=(HORIZON * 1.5 + LIST_MARGIN) * L,
+                                             output_type="ndarray")
+                i, j = surf[pr[:, 0]], surf[pr[:, 1]]
+                lo, hi = np.minimum(i, j), np.maximum(i, j)
+                keep = ~self.excluded(mode)[lo, hi]
+                pairs = np.stack([lo[keep], hi[keep]], axis=1)
+            t = partner_lists(pairs, self.nv)
+            self._tables[key] = t
         return t
 
 
@@ -84,8 +107,12 @@ def build_setup(materials: np.ndarray, fixed: np.ndarray) -> MorphSetup:
                 ok = ~(fix[v] & fix[w])          # no bond between two fixed voxels
                 cand.append(np.stack([v[ok], w[ok], np.full(ok.sum(), axis)], axis=1))
     allb = np.concatenate(cand) if cand else np.zeros((0, 3), dtype=np.int64)
-    # Voxelyze creates bonds voxel by voxel, directions x, y, z
-    allb = allb[np.lexsort((allb[:, 2], allb[:, 0]))]
+    # listed axis by axis, each by voxel 1 (Voxelyze creates them voxel by voxel, x, y, z; no
+    # result depends on the order: each bond is computed alone and every voxel sums its bonds
+    # in direction order). Runs of one axis make the beam kernel's axis branches predictable
+    # and keep consecutive voxels' bonds of one direction adjacent for the integration's
+    # gathers (the integration kernel ran 1.2-1.5x faster).
+    allb = allb[np.lexsort((allb[:, 0], allb[:, 2]))]
     bond_of = -np.ones((nv, N_DIRS), dtype=np.int32)
     k = np.arange(len(allb), dtype=np.int32)
     bond_of[allb[:, 0], 2 * allb[:, 2]] = k
