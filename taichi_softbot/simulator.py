@@ -107,7 +107,11 @@ class Simulator:
             self._generation = gen
         key = (batch_size, tuple(canvas))
         if key not in self._engines:
-            self._engines[key] = self.engine_cls(self.preset, batch_size, tuple(canvas))
+            cls = self.engine_cls
+            # an engine whose layout suits only CPUs names its GPU layout (same physics)
+            if self.arch != "cpu" and getattr(cls, "gpu_engine", None):
+                cls = ENGINES.get(cls.gpu_engine)
+            self._engines[key] = cls(self.preset, batch_size, tuple(canvas))
         return self._engines[key]
 
     def prepare(self, morphologies: "Morphology | Sequence[Morphology]",

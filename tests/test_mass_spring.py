@@ -315,3 +315,26 @@ def test_recorded_steps_are_the_engines_and_forces_balance():
     scale = np.abs(f).sum(axis=1).max()
     assert scale > 10 * PHYS.voxel_mass * PHYS.gravity
     assert np.abs(f.sum(axis=1)).max() < 1e-12 * scale
+
+
+@pytest.mark.parametrize("collision, floor", [("off", False), ("contact", True)])
+def test_node_parallel_layout_is_the_lattice_engine_to_rounding(collision, floor):
+    # the GPU layout (one thread per pair and node, a few launches per step) runs serially on
+    # this CPU: the per-pair engine's sums in the same order, so the traces agree to the last
+    # bits (the compiler may fuse a multiply-add differently in the two kernels)
+    from taichi_softbot.engines.mass_spring_nodes import MassSpringNodeEngine
+
+    p = PHYS.replace(settle_time=0.004, duration=0.012, self_collision=collision, floor=floor,
+                     floor_height=-0.0005)
+    shape = (6, 4, 4)
+    morphs = [Morphology.with_shell(shape=shape, name="shell"),
+              Morphology.block(shape=shape, material=3),
+              Morphology.block(shape=shape, material=1)]
+    ph = np.random.default_rng(3).uniform(0, 1, (3,) + shape)
+    lattice = Simulator(p).run(morphs, ph)
+    nodes_sim = Simulator(p, engine="mass_spring_nodes")
+    nodes = nodes_sim.run(morphs, ph)
+    assert isinstance(nodes_sim._engines[(3, shape)], MassSpringNodeEngine)
+    assert np.array_equal(lattice.status_code, nodes.status_code)
+    assert np.allclose(lattice.trace, nodes.trace, rtol=0, atol=1e-14)     # m; motion ~1e-4
+    assert np.isfinite(lattice.trace).all() and np.ptp(lattice.trace[1, :, 3]) > 1e-5

@@ -60,6 +60,7 @@ class MassSpringEngine(SteppedEngine):
     """B lattices of one canvas in one set of Taichi fields, sized for the full canvas."""
 
     name = "mass_spring"
+    gpu_engine = "mass_spring_nodes"   # the same model in a (pair, node) layout, for GPUs
 
     def __init__(self, preset, batch_size: int, canvas, body_diagonals: bool = False,
                  record_force: bool = False):
