@@ -32,7 +32,8 @@ import math
 import numpy as np
 import taichi as ti
 
-from .engines.base import NONFINITE, OK, RUNAWAY, BatchInput, drive_phase, sample_times
+from .engines.base import (NONFINITE, OK, RUNAWAY, BatchInput, drive_phase, flag_nonfinite,
+                           nan_after_failure, sample_times)
 from .engines.lattice import BODY_DIRS, EDGE_DIRS, FACE_DIRS, _voxel_springs, spring_constants
 from .engines.mass_spring import NP_INV_M, N_NODE_PARAMS, MassSpringEngine, rest_length, \
     spring_force
@@ -227,6 +228,19 @@ class LatticeAD:
                 if ti.static(self.dual):        # two slots: f[c] is the next step's, cleared
                     self.f[c, b, i] = ti.Vector([0.0, 0.0, 0.0])
                     self.f.dual[c, b, i] = ti.Vector([0.0, 0.0, 0.0])
+
+    def step(self, n: int, j: int, args, clear: bool = False) -> int:
+        """Step n (drive-table row j) on two slots, n % 2 -> the other: contacts, springs,
+        node update (args: dt, g, lim2, mu_s, mu_d, floor_z); clear: zero the used force
+        slot afterwards (in forward mode the node kernel clears it). Returns the new slot."""
+        a, c = n % 2, 1 - n % 2
+        if self.collide:
+            self.contacts(a, j)
+        self.springs(a, j)
+        self.nodes(a, c, n, *args, True)
+        if clear:
+            self.clear_force(a)
+        return c
 
     # ---- state moves, traces, adjoints --------------------------------------------------
     @ti.kernel
@@ -423,9 +437,7 @@ class _Runner:
 
     @staticmethod
     def _nan_after_failure(trace, samples, status, fstep):
-        for b in np.flatnonzero(status != OK):
-            trace[b, np.array(samples) >= fstep[b], 1:] = np.nan
-        return trace
+        return nan_after_failure(trace, samples, status, fstep)
 
 
 class MassSpringGradient(_Runner):
@@ -608,11 +620,7 @@ class MassSpringJVP(_Runner):
                         ad.clear_force(0)
                     for j in range(m):
                         n = n0 + j
-                        a, c = n % 2, 1 - n % 2
-                        if ad.collide:
-                            ad.contacts(a, j)
-                        ad.springs(a, j)
-                        ad.nodes(a, c, n, *args, True)
+                        c = ad.step(n, j, args)
                         if n + 1 in sample_at:
                             ad.trace(c, tr, sample_at[n + 1])
         finally:
@@ -623,12 +631,7 @@ class MassSpringJVP(_Runner):
         status = ad.status.to_numpy().astype(np.int64)
         fstep = ad.fail_step.to_numpy()
         # a non-finite state stays so: it shows in the last state or in the trace
-        bad = ~np.isfinite(ad.x.to_numpy()[n_run % 2]).all(axis=(1, 2))
-        bad |= ~np.isfinite(trace[:, :, 1:]).all(axis=(1, 2))
-        for b in np.flatnonzero(bad & (status == OK)):
-            status[b] = NONFINITE
-            fin = np.isfinite(trace[b, :, 1:]).all(axis=1)
-            fstep[b] = samples[int(np.argmin(fin))] if not fin.all() else n_run
+        flag_nonfinite(trace, ad.x.to_numpy()[n_run % 2], samples, status, fstep, n_run)
         trace = self._nan_after_failure(trace, samples, status, fstep)
         ok = status == OK
         fit, gtr = trace_grad(trace, ok)

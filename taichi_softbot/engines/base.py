@@ -108,6 +108,26 @@ def sample_times(dt: float, total_time: float, interval: float, start: float = 0
     return steps, out
 
 
+def nan_after_failure(trace, samples, status, fail_step):
+    """trace [B, S, 4] with the positions of every sample at or after a failed pair's failing
+    step set to NaN (in place; returned)."""
+    for b in np.flatnonzero(status != OK):
+        trace[b, np.asarray(samples) >= fail_step[b], 1:] = np.nan
+    return trace
+
+
+def flag_nonfinite(trace, last_x, samples, status, fail_step, n_run):
+    """Mark NONFINITE (in place) the pairs still OK whose trace [B, S, 4] or last state
+    [B, N, 3] is not finite, failing at their first non-finite sample (else at n_run): for
+    kernels that cannot test the bits of their state (forward mode, the node layout)."""
+    bad = ~np.isfinite(trace[:, :, 1:]).all(axis=(1, 2))
+    bad |= ~np.isfinite(last_x).all(axis=(1, 2))
+    for b in np.flatnonzero(bad & (status == OK)):
+        status[b] = NONFINITE
+        fin = np.isfinite(trace[b, :, 1:]).all(axis=1)
+        fail_step[b] = samples[int(np.argmin(fin))] if not fin.all() else n_run
+
+
 class SteppedEngine(Engine):
     """An engine advanced in whole steps between trace samples.
 
@@ -128,6 +148,5 @@ class SteppedEngine(Engine):
         status = self.status.to_numpy().astype(np.int64)
         fstep = self.fail_step.to_numpy()
         fail_time = np.where(status != OK, fstep * dt, np.nan)
-        for b in np.flatnonzero(status != OK):
-            trace[b, np.array(samples) >= fstep[b], 1:] = np.nan
+        nan_after_failure(trace, samples, status, fstep)
         return RawResult(trace=trace, status=status, fail_time=fail_time, dt=dt, steps=steps)

@@ -21,7 +21,8 @@ import numpy as np
 import taichi as ti
 
 from . import ENGINES
-from .base import NONFINITE, OK, BatchInput, Engine, RawResult, sample_times
+from .base import (OK, BatchInput, Engine, RawResult, flag_nonfinite, nan_after_failure,
+                   sample_times)
 
 CHUNK = 1024     # steps per drive table
 
@@ -80,12 +81,7 @@ class MassSpringNodeEngine(Engine):
                 ad.drive_table(n0, m, dt, p.settle_time, omega)
                 for j in range(m):
                     n = n0 + j
-                    a, c = n % 2, 1 - n % 2
-                    if ad.collide:
-                        ad.contacts(a, j)
-                    ad.springs(a, j)
-                    ad.nodes(a, c, n, *args, True)
-                    ad.clear_force(a)        # f[a] is step n + 2's: cleared for it
+                    c = ad.step(n, j, args, clear=True)   # f of step n is step n + 2's
                     if n + 1 in sample_at:
                         ad.trace(c, tr, sample_at[n + 1])
         finally:
@@ -97,13 +93,7 @@ class MassSpringNodeEngine(Engine):
         fstep = ad.fail_step.to_numpy()
         # the node update flags runaways; a non-finite state stays so and shows in the trace
         # or in the last state
-        bad = ~np.isfinite(trace[:, :, 1:]).all(axis=(1, 2))
-        bad |= ~np.isfinite(ad.x.to_numpy()[n_run % 2]).all(axis=(1, 2))
-        for b in np.flatnonzero(bad & (status == OK)):
-            status[b] = NONFINITE
-            fin = np.isfinite(trace[b, :, 1:]).all(axis=1)
-            fstep[b] = samples[int(np.argmin(fin))] if not fin.all() else n_run
-        for b in np.flatnonzero(status != OK):
-            trace[b, np.array(samples) >= fstep[b], 1:] = np.nan
+        flag_nonfinite(trace, ad.x.to_numpy()[n_run % 2], samples, status, fstep, n_run)
+        nan_after_failure(trace, samples, status, fstep)
         fail_time = np.where(status != OK, fstep * dt, np.nan)
         return RawResult(trace=trace, status=status, fail_time=fail_time, dt=dt, steps=steps)
