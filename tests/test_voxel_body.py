@@ -7,7 +7,7 @@ Engines are cached per (preset, batch size); most tests reuse the B=3 engines of
 import numpy as np
 import pytest
 
-from taichi_softbot import Morphology, Simulator, load_preset
+from taichi_softbot import Morphology, Simulator, load_morphology, load_preset
 from taichi_softbot.engines.base import NONFINITE, OK, RUNAWAY, BatchInput
 from taichi_softbot.engines.voxel_body_setup import build_setup, contact_pairs
 from taichi_softbot.materials import PASSIVE
@@ -266,3 +266,39 @@ def test_envelope_candidates_diagonal_across_empty_cell():
     pairs = contact_pairs(s, pos, np.full(s.nv, L), L, "envelope")
     got = {tuple(map(tuple, s.coords[list(p)][:, :2])) for p in pairs}
     assert got == {((1, 0), (0, 1))}
+
+
+@pytest.mark.parametrize("mode", ["envelope", "contact"])
+def test_kernel_list_rebuild_equals_the_numpy_rule_and_falls_back_past_the_margin(mode):
+    """_relist filters the rest-state candidates in a kernel; its lists must be the k-d tree
+    rule's (contact_pairs) exactly, for a pair moved a little (kernel) and for one with a voxel
+    moved past half an edge (code 1: the numpy fallback)."""
+    from taichi_softbot.engines.voxel_body import COLLISION_MODES
+    from taichi_softbot.engines.voxel_body_setup import partner_lists
+
+    s = sim("paper", self_collision=mode)
+    cat = load_morphology("catheter_2")
+    morphs = [cat, Morphology.with_shell(name="shell")]
+    batch = s.prepare(morphs, np.zeros((2,) + cat.shape))
+    eng = s._engine(2, batch.canvas)
+    setups = eng._load(batch)
+    eng._reset(3)
+    code = COLLISION_MODES[mode]
+    eng._rebuild(setups, np.arange(2), code, first=True)
+    rng = np.random.default_rng(7)
+    pos, sc = eng.pos.to_numpy(), eng.s.to_numpy()
+    for b, su in enumerate(setups):
+        pos[0, b, :su.nv] += rng.normal(0, 0.08 * L, (su.nv, 3))
+        sc[0, b, :su.nv] = L * rng.uniform(0.9, 1.15, su.nv)
+    pos[0, 1, 5] += [0.6 * L, 0.0, 0.0]                      # past LIST_MARGIN / 2
+    eng.pos.from_numpy(pos)
+    eng.s.from_numpy(sc)
+    eng._rebuild(setups, np.arange(2), code, first=False, slot=0)
+    assert list(eng.relist_code.to_numpy()) == [0, 1]
+    cstart, cidx = eng.cstart.to_numpy(), eng.cidx.to_numpy()
+    for b, su in enumerate(setups):
+        want_st, want = partner_lists(contact_pairs(su, pos[0, b, :su.nv], sc[0, b, :su.nv], L,
+                                                    mode), su.nv)
+        assert np.array_equal(cstart[b, :su.nv + 1], want_st)
+        assert np.array_equal(cidx[b, :len(want)], want)
+        assert len(want) > 0
