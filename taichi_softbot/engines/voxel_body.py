@@ -317,7 +317,7 @@ class VoxelBodyEngine(Engine):
         self.relist_code = ti.field(ti.i32, shape=B)
         self.moved2 = ti.field(real, shape=B)
         self.rc_start = self.rc_other = None
-        self._rc_key = None
+        self._rc_ready = False                # the batch's rest lists are uploaded
         self.cap = 0
         self._alloc_contacts(8 * NV if preset.self_collision != "contact" else 24 * NV)
         self._setups: dict[bytes, MorphSetup] = {}
@@ -330,6 +330,14 @@ class VoxelBodyEngine(Engine):
     def _alloc_contacts(self, cap: int) -> None:
         self.cap = int(cap)
         self.cidx = ti.field(ti.i32, shape=(self.batch_size, self.cap))
+
+    def _grow_contacts(self, need: int) -> None:
+        """Rare: room for `need` partners per pair (at least twice the old), keeping the lists."""
+        old = self.cidx.to_numpy()
+        self._alloc_contacts(max(need, 2 * self.cap))
+        new = np.zeros((self.batch_size, self.cap), dtype=np.int32)
+        new[:, :old.shape[1]] = old
+        self.cidx.from_numpy(new)
 
     # ---- public API -----------------------------------------------------------------------
     def time_step(self, batch: BatchInput | None = None) -> float:
@@ -571,12 +579,7 @@ class VoxelBodyEngine(Engine):
             code = self.relist_code.to_numpy()[which]
             if (code == 2).any():
                 over = which[code == 2]
-                ends = self.cstart.to_numpy()[over, self._nv_np[over]]
-                old = self.cidx.to_numpy()
-                self._alloc_contacts(max(int(ends.max()), 2 * self.cap))
-                new = np.zeros((self.batch_size, self.cap), dtype=np.int32)
-                new[:, :old.shape[1]] = old
-                self.cidx.from_numpy(new)
+                self._grow_contacts(int(self.cstart.to_numpy()[over, self._nv_np[over]].max()))
                 due[:] = 0
                 due[over] = 1
                 self._relist(self.cidx, self.rc_start, self.rc_other, slot, due, self._nvmax,
@@ -599,13 +602,8 @@ class VoxelBodyEngine(Engine):
             starts[r, :len(st)] = st
             parts.append(oth)
             counts[r] = len(oth)
-        need = int(counts.max())
-        if need > self.cap:                               # rare: grow, keeping the others
-            old = self.cidx.to_numpy()
-            self._alloc_contacts(max(need, 2 * self.cap))
-            new = np.zeros((self.batch_size, self.cap), dtype=np.int32)
-            new[:, :old.shape[1]] = old
-            self.cidx.from_numpy(new)
+        if int(counts.max()) > self.cap:
+            self._grow_contacts(int(counts.max()))
         offset = np.zeros(len(which) + 1, dtype=np.int32)
         offset[1:] = np.cumsum(counts)
         flat = np.concatenate(parts) if offset[-1] else np.zeros(1, dtype=np.int32)
