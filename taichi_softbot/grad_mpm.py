@@ -42,46 +42,39 @@ class Checkpoints:
         self.v = ti.Vector.field(3, float, shape=(n, B, P))
         self.C = ti.Matrix.field(3, 3, float, shape=(n, B, P))
         self.F = ti.Matrix.field(3, 3, float, shape=(n, B, P))
+        self.state = (self.x, self.v, self.C, self.F)   # as MPMEngine.state
 
 
 @ti.kernel
 def _save(e: ti.template(), a: ti.i32, ck: ti.template(), c: ti.i32):
     """ck[c] = frame a of the engine."""
     for b, p in e.x0:
-        ck.x[c, b, p] = e.x[b, a, p]
-        ck.v[c, b, p] = e.v[b, a, p]
-        ck.C[c, b, p] = e.C[b, a, p]
-        ck.F[c, b, p] = e.F[b, a, p]
+        for k in ti.static(range(4)):
+            ck.state[k][c, b, p] = e.state[k][b, a, p]
 
 
 @ti.kernel
 def _load(ck: ti.template(), c: ti.i32, e: ti.template(), a: ti.i32):
     """Frame a of the engine = ck[c]."""
     for b, p in e.x0:
-        e.x[b, a, p] = ck.x[c, b, p]
-        e.v[b, a, p] = ck.v[c, b, p]
-        e.C[b, a, p] = ck.C[c, b, p]
-        e.F[b, a, p] = ck.F[c, b, p]
+        for k in ti.static(range(4)):
+            e.state[k][b, a, p] = ck.state[k][c, b, p]
 
 
 @ti.kernel
 def _copy_frame(e: ti.template(), a: ti.i32, c: ti.i32):
     """Frame c = frame a (the last frame of a segment becomes the next one's first)."""
     for b, p in e.x0:
-        e.x[b, c, p] = e.x[b, a, p]
-        e.v[b, c, p] = e.v[b, a, p]
-        e.C[b, c, p] = e.C[b, a, p]
-        e.F[b, c, p] = e.F[b, a, p]
+        for k in ti.static(range(4)):
+            e.state[k][b, c, p] = e.state[k][b, a, p]
 
 
 @ti.kernel
 def _move_grad(e: ti.template(), a: ti.i32, c: ti.i32):
     """Adjoint of frame a moved to frame c; every other frame's adjoint zeroed."""
     for b, p in e.x0:
-        e.x.grad[b, c, p] = e.x.grad[b, a, p]
-        e.v.grad[b, c, p] = e.v.grad[b, a, p]
-        e.C.grad[b, c, p] = e.C.grad[b, a, p]
-        e.F.grad[b, c, p] = e.F.grad[b, a, p]
+        for k in ti.static(range(4)):
+            e.state[k].grad[b, c, p] = e.state[k].grad[b, a, p]
     for b, f, p in e.x:
         if f != c:
             e.x.grad[b, f, p] = ti.Vector.zero(float, 3)

@@ -138,6 +138,7 @@ class MPMEngine(SteppedEngine):
         self.v = ti.Vector.field(3, float, shape=(B, NF, P), needs_grad=ad)
         self.C = ti.Matrix.field(3, 3, float, shape=(B, NF, P), needs_grad=ad)
         self.F = ti.Matrix.field(3, 3, float, shape=(B, NF, P), needs_grad=ad)
+        self.state = (self.x, self.v, self.C, self.F)   # a frame's particle state
         # per-particle constants
         self.x0 = ti.Vector.field(3, float, shape=(B, P))
         self.pm = ti.field(float, shape=(B, P))                      # mass, kg
