@@ -14,6 +14,9 @@ docs/analysis.md), so that algorithms are compared at an equal budget; `generati
 By default the runs go in lockstep (evolution/lockstep.py): each round, the asks of all runs in
 progress are one batch on one executor (local, processes with --jobs N, or dask), with the same
 results as runs made alone; --no-lockstep runs them one after another (--jobs N at once).
+A grid may be finished over several sittings or machines that share no disk: `--adopt DIR`
+takes the finished runs of an export (`python -m evolution.export`, e.g. results/<grid>/) as
+finished cells, so that only the others are run and the report covers them all.
 """
 from __future__ import annotations
 
@@ -182,6 +185,52 @@ class Experiment:
         used = state.get("sim_steps")
         return bool(state) and self.cfg.budget_steps is not None and used is not None \
             and used >= self.cfg.budget_steps
+
+    def adopt(self, export: Path) -> int:
+        """Take the finished runs of an export (evolution.export) as finished cells of this
+        grid; returns how many were adopted. A run is taken only when its config is the one
+        this grid makes for the cell and its history holds all generations; it keeps no
+        optimiser state, so it cannot run further (a larger `generations` is refused)."""
+        import shutil
+
+        from .config import resolve_config
+        from .export import RUN_FILES
+        from .store import RunStore
+        export = Path(export)
+        if not (export / "runs").is_dir():
+            raise ConfigError(f"--adopt {export}: not an export (no runs/ folder)")
+        taken = 0
+        for cell in self.cells:
+            src, dst = export / "runs" / cell.run_id, self.run_dir(cell)
+            if not (src / "champion.json").is_file() or self.finished(cell):
+                continue
+            if RunStore(dst).holds_run() and self.progress_of(cell) > 0:
+                continue                       # a run in progress here is not replaced
+            try:
+                theirs = load_yaml(src / "config.yaml")
+                history = RunStore(src).read_history()
+            except (SoftbotError, OSError) as exc:
+                raise ConfigError(f"--adopt {src}: {one_line(exc)}") from None
+            if not isinstance(theirs, dict):
+                raise ConfigError(f"--adopt {src}/config.yaml: not a run config")
+            ours = resolve_config(run_config(self.cfg, cell, None)).to_dict()
+            if _grid_keys(theirs) != _grid_keys(ours):
+                raise ConfigError(f"--adopt {src}: made by another grid (its config differs "
+                                  f"from this grid's for {cell.run_id})")
+            if len(history) != self.cfg.generations:
+                continue                       # partial in the export: run it here afresh
+            if dst.exists():
+                shutil.rmtree(dst)
+            dst.mkdir(parents=True)
+            for name in RUN_FILES + ("champion.json",):
+                if (src / name).is_file():
+                    shutil.copyfile(src / name, dst / name)
+            last = history[-1].get("sim_steps")
+            steps = int(float(last)) if last not in (None, "", "nan") else None
+            RunStore(dst).write_checkpoint({"generation": self.cfg.generations,
+                                            "sim_steps": steps, "adopted_from": str(src)})
+            taken += 1
+        return taken
 
     def check(self) -> None:
         """Resolve one run config per (algo, dict, group) so bad names fail before any work."""
@@ -401,11 +450,14 @@ class Experiment:
             batch_m, batch_p, owners = [], [], []
             for c in cells:
                 champ = json.loads((self.run_dir(c) / "champion.json").read_text())
+                stored = champ.get("phases") or {}
+                if not all(k in stored for k in keys):    # an export drops them: decode
+                    from .transfer import Champion
+                    decoded = Champion(self.run_dir(c)).phases(morphs)
+                    stored = dict(zip(keys, decoded))
                 for k, m in zip(keys, morphs):
-                    if k not in champ.get("phases", {}):
-                        continue
                     batch_m.append(m)
-                    batch_p.append(np.asarray(champ["phases"][k], dtype=np.float64))
+                    batch_p.append(np.asarray(stored[k], dtype=np.float64))
                     owners.append((c, k))
             if not batch_m:
                 continue
@@ -423,6 +475,17 @@ _RESUME_FLAGS = {"run.generations": "--generations", "run.budget_steps": "--budg
                  "run.executor": "--executor", "run.arch": "--arch", "run.threads": "--threads",
                  "run.executor_options.workers": "--workers",
                  "run.executor_options.scheduler": "--scheduler"}
+
+
+def _grid_keys(config: dict) -> dict:
+    """A run config without the keys that may differ between machines (out, threads, where
+    evaluation ran), which change no result."""
+    import copy
+    c = copy.deepcopy(config)
+    run = c.get("run", {})
+    for k in ("out", "threads", "executor", "executor_options", "arch", "quiet"):
+        run.pop(k, None)
+    return c
 
 
 def _write_csv(path: Path, columns, rows) -> None:
@@ -470,6 +533,9 @@ def main(argv=None) -> int:
     ap.add_argument("--allow-pickle", action="store_true",
                     help="also read and resume runs' pickled checkpoint.pkl files of older "
                          "folders (unpickling runs code from the file: only files you trust)")
+    ap.add_argument("--adopt", metavar="EXPORT", action="append", default=[],
+                    help="take the finished runs of an export (results/<grid>/) as finished "
+                         "cells, so that a grid is completed over several sittings")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     try:
@@ -489,6 +555,10 @@ def main(argv=None) -> int:
         out = Path(a.out or cfg.out or Path("experiments") / cfg.name)
         exp = Experiment(cfg, out, allow_pickle=a.allow_pickle)
         exp.check()
+        for src in a.adopt:
+            n = exp.adopt(Path(src))
+            if not a.quiet:
+                print(f"{src}: {n} finished run(s) adopted", file=sys.stderr)
         rows = exp.run(jobs=a.jobs, quiet=a.quiet)
     except SoftbotError as exc:
         print(f"error: {one_line(exc)}", file=sys.stderr)

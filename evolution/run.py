@@ -343,6 +343,9 @@ def reopen_run(path, changes: dict | None = None, quiet: bool = False,
     resolved = resolve_config(data)
     run = Run(resolved, store, quiet)
     state = store.read_checkpoint(run.externals, allow_pickle=allow_pickle)
+    if state is not None and "adopted_from" in state:
+        raise StoreError(f"{store.path}: a finished run adopted from {state['adopted_from']} "
+                         f"without its optimiser state; it cannot be resumed or extended")
     if state is not None:
         gen = state.get("generation")
         if type(gen) is not int or gen < 0:       # restore drops history rows from it on

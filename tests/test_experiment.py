@@ -72,3 +72,40 @@ def test_bad_experiment_config_is_one_line(tmp_path):
                        capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 2 and "unknown algorithm 'no_such_algo'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_adopted_runs_complete_a_grid_as_if_run_here(tmp_path):
+    """A grid finished over two sittings (the first one's runs adopted from its export) has
+    the same histories and robustness as one run in one go; adopted runs cannot be extended."""
+    import shutil
+
+    from evolution.export import export
+    cfg = _cfg(tmp_path, algorithms=["neat"], dictionaries=["fd"], seeds=[0, 1])
+    whole = Experiment(cfg, tmp_path / "whole")
+    whole.check()
+    whole.run(jobs=1, quiet=True)
+    export(whole.path, tmp_path / "export")
+    shutil.rmtree(tmp_path / "export" / "runs" / "neat-fd-authors-s01")   # not yet run there
+    again = Experiment(cfg, tmp_path / "again")
+    assert again.adopt(tmp_path / "export") == 1
+    assert [c.run_id for c in again.cells if not again.finished(c)] == ["neat-fd-authors-s01"]
+    rows = again.run(jobs=1, quiet=True)
+    assert [r["status"] for r in rows] == ["done", "done"]
+    untimed = lambda e, c: [{k: v for k, v in r.items() if k not in ("eval_time_s", "evals_per_s")}
+                            for r in csv.DictReader(open(e.run_dir(c) / "history.csv"))]
+    for c in whole.cells:
+        assert untimed(whole, c) == untimed(again, c)
+    read = lambda e: sorted(map(tuple, csv.reader(open(e.path / "robustness.csv"))))
+    assert read(whole) == read(again)
+    assert [r["sim_steps"] for r in _index(whole).values()] == \
+        [r["sim_steps"] for r in _index(again).values()]
+    # an adopted run holds no optimiser state: extending it is refused in one line
+    code = run_main(["--resume", str(again.run_dir(again.cells[0])), "--generations", "3",
+                     "--quiet"])
+    assert code == 2
+    # an export of another grid is refused, naming the run
+    other = Experiment(_cfg(tmp_path, algorithms=["neat"], dictionaries=["fd"], seeds=[0, 1],
+                            pop_size=6), tmp_path / "other")
+    with pytest.raises(Exception, match="another grid"):
+        other.adopt(tmp_path / "export")
