@@ -5,6 +5,7 @@
     python benchmarks/validate_fem.py --cases block,catheter_2 --engines mass_spring
     python benchmarks/validate_fem.py --engines none --cache-dir C   # FE only, into a cache
     python benchmarks/validate_fem.py --no-fem --cache-dir C         # engines only
+    python benchmarks/validate_fem.py --cases catheter_2 --engines mass_spring --lattice-joins all
 
 Prints one JSON object {"cases": [{"morphology", "preset", "engine", "quantity", "project",
 "fem", "rel_error", "fem_previous", "fem_change", ...}], "fem": ..., "cost": ...} in SI units
@@ -74,28 +75,36 @@ def fem_series(name, morph, preset, refinements, element, cache, cached_only=Fal
     return out
 
 
+def project_tag(preset, engine):
+    """Cache name of an engine's values: the preset's, and the lattice's joins where they are
+    not the default face joins."""
+    tag = f"{preset.name}_{engine}"
+    return tag + "_joins-all" if engine == "mass_spring" and preset.joins == "all" else tag
+
+
 def project_values(morphs, preset, engine, cache, cached_only=False):
     """Engine values per morphology and quantity, batched over the morphologies not cached."""
     vals = {k: {} for k in morphs}
     cost = {}
+    tag = project_tag(preset, engine)
     for q in QUANTITIES:
         todo = {}
         for k, m in morphs.items():
-            r = cache.get(f"project_{preset.name}_{engine}_{q}_{k}")
+            r = cache.get(f"project_{tag}_{q}_{k}")
             if r is None and not (q == "actuated_tip" and not m.n_active):
                 todo[k] = m
             elif r is not None:
                 vals[k].update(r)
-        if cache.get(f"cost_{preset.name}_{engine}_{q}") is not None:
-            cost[q] = cache.get(f"cost_{preset.name}_{engine}_{q}")
+        if cache.get(f"cost_{tag}_{q}") is not None:
+            cost[q] = cache.get(f"cost_{tag}_{q}")
         if todo and not cached_only:
             log(f"{engine} {q}: {len(todo)} morphologies ...")
             out, c = project_quantities(todo, preset, engine, quantities=(q,))
-            cost[q] = cache.put(f"cost_{preset.name}_{engine}_{q}",
+            cost[q] = cache.put(f"cost_{tag}_{q}",
                                 dict(c.get(q), morphologies=list(todo)))
             log(f"{engine} {q}: {c.get(q)}")
             for k in todo:
-                vals[k].update(cache.put(f"project_{preset.name}_{engine}_{q}_{k}", out[k]))
+                vals[k].update(cache.put(f"project_{tag}_{q}_{k}", out[k]))
     return vals, cost
 
 
@@ -149,6 +158,9 @@ def main(argv=None):
                     help="FE voxels joined across shared faces only (default) or at every "
                          "shared vertex (the lattice's topology; does not converge where voxels "
                          "touch only along an edge or at a corner)")
+    ap.add_argument("--lattice-joins", choices=("face", "all"),
+                    help="the mass_spring lattice's joins (default: the preset's; 'all' is the "
+                         "corner-node lattice, which joins edge and corner contacts)")
     ap.add_argument("--cache-dir", help="keep and reuse every result as files here")
     ap.add_argument("--cached-only", action="store_true",
                     help="with --cache-dir: report what is cached, compute nothing")
@@ -172,9 +184,12 @@ def main(argv=None):
             raise SoftbotError(f"unknown engine(s) {', '.join(bad)}; known: {', '.join(ENGINES)}")
         refinements = [int(v) for v in args.refinements.split(",")]
         preset = load_preset(args.preset)
+        if args.lattice_joins:
+            preset = preset.replace(joins=args.lattice_joins)
         cache = Cache(args.cache_dir)
         t0 = time.perf_counter()
         out = {"preset": preset.name, "fem_element": args.element, "fem_joins": args.joins,
+               "lattice_joins": preset.joins,
                "refinements": refinements,
                "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                "load_average_start": os.getloadavg(), "command": " ".join(sys.argv),

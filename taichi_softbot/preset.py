@@ -52,6 +52,11 @@ class Preset:
     material_viscosity: float = 0.0     # Pa s
     # mass_spring lattice refinement: lattice nodes per voxel edge (n^3 cells per voxel)
     nodes_per_edge: int = 1
+    # mass_spring: which voxels share lattice nodes. "face": only voxels joined through faces
+    # (voxels touching along an edge or at a corner get their own node copies there; the
+    # continuum's and Voxelyze's topology); "all": every voxel with a corner at a lattice
+    # point (the corner-node lattice, which joins edge and corner contacts)
+    joins: Literal["face", "all"] = "face"
     collision_damping: float = 0.8      # floor and physical contact
     # Environment
     gravity: float = 0.0                # m/s^2 along -z (9.81 to switch on)
@@ -91,6 +96,9 @@ class Preset:
         if not (isinstance(self.nodes_per_edge, int) and 1 <= self.nodes_per_edge <= 8):
             raise PresetError(f"preset '{self.name}': nodes_per_edge must be an integer "
                               f"1..8, got {self.nodes_per_edge!r}")
+        if self.joins not in ("face", "all"):
+            raise PresetError(f"preset '{self.name}': joins must be 'face' or 'all', got "
+                              f"{self.joins!r}")
         if self.dt is not None and not self.dt > 0:
             raise PresetError(f"preset '{self.name}': dt must be positive or null, got {self.dt}")
         if self.actuation_amplitude >= 1:

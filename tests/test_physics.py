@@ -108,14 +108,17 @@ def test_y_symmetric_morphology_and_phases_stay_symmetric(rng):
     eng = _engine(p, 1)
     eng.reset(Simulator(p).prepare(m, ph))
     eng.advance(int(0.03 / eng.dt))
-    x = eng.positions()[0].reshape(21, 9, 9, 3)
-    x0 = eng.x0.to_numpy()[0].reshape(21, 9, 9, 3)
-    disp = np.abs(x - x0).max()
+    # voxel centres (the mean of each voxel's own corner nodes): with face joins a mirrored
+    # morphology's node copies at a split point are numbered in a mirrored order, its voxels
+    # are not
+    vox = np.argwhere(m.filled)
+    c = eng.voxel_centres([vox], len(vox))[0]
+    disp = np.abs(c - (vox + 0.5) * p.voxel_size).max()
     assert disp > 1e-3                                  # it did move (drive + gravity)
-    mirror = x[:, ::-1].copy()
-    mirror[..., 1] = SIDE - mirror[..., 1]
-    assert np.abs(x - mirror).max() < 1e-10 * disp + 1e-15
-    assert np.abs(x[:, 4, :, 1] - 0.04).max() < 1e-10 * disp + 1e-15   # centre plane y = 4 cm
+    row = {tuple(v): r for r, v in enumerate(vox)}
+    mirror = c[[row[(i, 7 - j, k)] for i, j, k in vox]].copy()
+    mirror[:, 1] = SIDE - mirror[:, 1]
+    assert np.abs(c - mirror).max() < 1e-10 * disp + 1e-15
 
 
 def test_total_energy_never_increases_with_damping_and_no_drive():

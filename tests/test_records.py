@@ -10,9 +10,10 @@ PHYS = load_preset("physical")
 
 
 def _centres(pos, shape, voxels, n=1):
-    """Voxel centres from node positions [N, 3]: the mean of each voxel's 8 corners."""
+    """Voxel centres from node positions [N, 3]: the mean of each voxel's 8 corners (grid
+    nodes: the morphologies here have no edge or corner contact, so no further node copy)."""
     nx, ny, nz = (n * s for s in shape)
-    grid = pos.reshape(nx + 1, ny + 1, nz + 1, 3)
+    grid = pos[:(nx + 1) * (ny + 1) * (nz + 1)].reshape(nx + 1, ny + 1, nz + 1, 3)
     c = n * voxels
     return np.mean([grid[c[:, 0] + n * a, c[:, 1] + n * b, c[:, 2] + n * d]
                     for a in (0, 1) for b in (0, 1) for d in (0, 1)], axis=0)

@@ -18,6 +18,7 @@ sample_interval: 0.005     # s
 dt: null                   # from the stiffest spring
 dt_fraction: 0.9
 nodes_per_edge: 1          # lattice nodes per voxel edge (docs/physics.md, convergence)
+joins: face                # voxels share nodes only across faces (edge/corner contacts: no joint)
 # Damping (sources: docs/physics.md, "Damping"): no per-voxel dashpots; a Kelvin-Voigt material
 # with loss factor 0.1 (damping ratio 0.05, rubber) at the first bending mode (~23.5 Hz):
 # eta = E tan(delta) / omega = 5e6 * 0.1 / (2 pi 23.5) = 3.4e3 Pa s

@@ -1,4 +1,4 @@
-"""The uniformly actuated SAM under Voxelyze's model and under the corner lattice, with drag off:
+"""The uniformly actuated SAM under Voxelyze's model and under the lattice, with drag off:
 the tip after 0.5 s of the 4 Hz drive at phase 0.25 in every voxel (1 cm voxels, E 5 MPa,
 rho 1000 kg/m^3, gravity on), traced at the corner voxel and at the x = 19 face.
 
@@ -8,7 +8,9 @@ Runs (one batch each, through the public Simulator):
 - voxel_body: the `paper-clean` model (Voxelyze's face bonds, its bond and global damping,
   no collisions) at the physical scale, Poisson's ratio 0.25 (the lattice's);
 - mass_spring: the `physical` lattice with the water's drag off and Voxelyze's damping
-  (bond_damping 1, global_damping 0.01, no Kelvin-Voigt), so that the damping is the same;
+  (bond_damping 1, global_damping 0.01, no Kelvin-Voigt), so that the damping is the same,
+  joined across faces only (the preset's `joins: face`) and as the corner lattice
+  (`joins: all`, which joins voxels touching along an edge or at a corner);
 - each driven with gravity, gravity alone, and driven without gravity (x = 19 face trace).
 """
 from __future__ import annotations
@@ -32,7 +34,10 @@ def configs():
     vb = load_preset("paper-clean").replace(poisson_ratio=0.25, **scale)
     ms = load_preset("physical").replace(**scale)
     ms_vx = ms.replace(material_viscosity=0.0, bond_damping=1.0, global_damping=0.01)
-    return {"voxel_body (Voxelyze model)": vb, "mass_spring (Voxelyze damping)": ms_vx}
+    return {"voxel_body (Voxelyze model)": vb,
+            "mass_spring (Voxelyze damping, face joins)": ms_vx,
+            "mass_spring (Voxelyze damping, joins all: corner lattice)": ms_vx.replace(
+                joins="all")}
 
 
 def run(morph_name: str = "catheter_2") -> dict:

@@ -35,7 +35,8 @@ from ..base import NONFINITE, OK, BatchInput, flag_nonfinite, nan_after_failure,
 from .contact_pass import contact_pass
 from .engine import N_NODE_PARAMS, MassSpringEngine
 from .lattice import _voxel_springs, cell_size, spring_constants
-from .lattice_step import LatticeAD, lattice_dirs, spring_table
+from .joins import check_joins, extra_node_capacity
+from .lattice_step import LatticeAD
 from .node_pass import node_pass
 from .reverse_sweep import LatticeReverse
 from .spring_pass import spring_pass
@@ -66,25 +67,25 @@ def _pool(a: np.ndarray, n: int) -> np.ndarray:
     return a.reshape(B, X // n, n, Y // n, n, Z // n, n).sum(axis=(2, 4, 6))
 
 
-def _drive_map(spk, batch: BatchInput, preset, b: int, body_diagonals: bool):
-    """Pair b's voxels [V, 3], their signed drive strains a_v (0: passive), and for every
-    local spring of a voxel (node, direction index, weight l0 k_v / k): l0 A of a spring is
-    sum_v weight a_v cos(2 pi phi_v) over its voxels (l0 B: sin), so
-    d (l0 A) / d (a_v cos 2 pi phi_v) = weight. `batch` has its properties (`_cells`)."""
-    nx, ny, nz = batch.canvas
-    shape_n = (nx + 1, ny + 1, nz + 1)
-    mats = batch.materials[b]
-    vox = np.argwhere(mats != 0)
+def _drive_map(lat, batch: BatchInput, preset, b: int, body_diagonals: bool):
+    """Pair b's cells [V, 3], their signed drive strains a_v (0: passive), and for every
+    local spring of a cell (spring index into the lattice's list, -1 where it has none;
+    weight l0 k_v / k): l0 A of a spring is sum_v weight a_v cos(2 pi phi_v) over its cells
+    (l0 B: sin), so d (l0 A) / d (a_v cos 2 pi phi_v) = weight. `lat` is the pair's lattice,
+    `batch` the batch on the cell canvas with its properties (`_cells`)."""
+    vox = lat.cells
     E_v = batch.properties.youngs_modulus[b][tuple(vox.T)]
     amp_v = batch.properties.amplitude[b][tuple(vox.T)]
     kvals = spring_constants(E_v, cell_size(preset), body_diagonals)
     local, _ = _voxel_springs(body_diagonals)
     terms = []
-    for start, di, kind in local:
-        node = np.ravel_multi_index(tuple((vox + start).T), shape_n)
-        k = spk[b, node, di, 0]
-        w = np.where(k > 0, spk[b, node, di, 2] * kvals[kind] / np.where(k > 0, k, 1.0), 0.0)
-        terms.append((node, di, w))
+    for q, (_, _, kind) in enumerate(local):
+        s = lat.voxel_spring[:, q]
+        ok = s >= 0
+        sk = np.where(ok, s, 0)
+        w = np.where(ok, lat.l0[sk] * kvals[kind] / lat.k[sk], 0.0) if len(lat.k) else \
+            np.zeros(len(s))
+        terms.append((sk, w))
     return vox, amp_v, terms
 
 
@@ -96,25 +97,26 @@ def _surface_index(vox, batch, sv_node, n_surf, b):
     return index[np.unravel_index(sv_node[b, :n_surf[b]], (nx + 1, ny + 1, nz + 1))]
 
 
-def phase_grad(spk, batch: BatchInput, preset, g_drv, g_act=None, sv_node=None, n_surf=None,
+def phase_grad(lats, batch: BatchInput, preset, g_drv, g_act=None, sv_node=None, n_surf=None,
                body_diagonals=False) -> np.ndarray:
-    """d loss / d phase [B, nx, ny, nz] (per cycle) from the adjoints of the spring table's
-    drive terms g_drv [B, N, D, 2] and of the contact drive scales g_act [B, U, 2] (a surface
-    voxel's (a cos 2 pi phi, a sin 2 pi phi)); 0 on passive and empty cells. With
-    nodes_per_edge n > 1 a voxel's phase drives its n^3 cells: their derivatives add up."""
+    """d loss / d phase [B, nx, ny, nz] (per cycle) from the adjoints of the springs' drive
+    terms g_drv [B, S, 2] (in each lattice's spring order) and of the contact drive scales
+    g_act [B, U, 2] (a surface voxel's (a cos 2 pi phi, a sin 2 pi phi)); 0 on passive and
+    empty cells. With nodes_per_edge n > 1 a voxel's phase drives its n^3 cells: their
+    derivatives add up."""
     n_sub = int(preset.nodes_per_edge)
     batch = _cells(batch, preset)
     out = np.zeros((batch.batch_size,) + tuple(batch.canvas))
     two_pi = 2.0 * np.pi
     for b in range(batch.batch_size):
-        vox, amp, terms = _drive_map(spk, batch, preset, b, body_diagonals)
+        vox, amp, terms = _drive_map(lats[b], batch, preset, b, body_diagonals)
         if len(vox) == 0:
             continue
         gc = np.zeros(len(vox))                 # d loss / d (a cos 2 pi phi_v)
         gs = np.zeros(len(vox))                 # d loss / d (a sin 2 pi phi_v)
-        for node, di, w in terms:
-            gc += w * g_drv[b, node, di, 0]
-            gs += w * g_drv[b, node, di, 1]
+        for spring, w in terms:
+            gc += w * g_drv[b, spring, 0]
+            gs += w * g_drv[b, spring, 1]
         if g_act is not None and n_surf[b] > 0:
             m = _surface_index(vox, batch, sv_node, n_surf, b)
             np.add.at(gc, m, g_act[b, :n_surf[b], 0])
@@ -125,29 +127,30 @@ def phase_grad(spk, batch: BatchInput, preset, g_drv, g_act=None, sv_node=None, 
     return _pool(out, n_sub)
 
 
-def phase_tangent(spk, batch: BatchInput, preset, direction, sv_node=None, n_surf=None,
-                  body_diagonals=False):
+def phase_tangent(lats, S: int, batch: BatchInput, preset, direction, sv_node=None,
+                  n_surf=None, body_diagonals=False):
     """The forward map of `phase_grad`: a phase direction [B, nx, ny, nz] (cycles) -> the
-    tangents of the drive terms [B, N, D, 2] and of the contact drive scales [B, U, 2]."""
+    tangents of the springs' drive terms [B, S, 2] and of the contact drive scales
+    [B, U, 2]."""
     n_sub = int(preset.nodes_per_edge)
     batch = _cells(batch, preset)
     if n_sub > 1:
         direction = np.repeat(np.repeat(np.repeat(direction, n_sub, 1), n_sub, 2), n_sub, 3)
-    B, N, D = spk.shape[:3]
-    t_drv = np.zeros((B, N, D, 2))
+    B = batch.batch_size
+    t_drv = np.zeros((B, S, 2))
     t_act = None if sv_node is None else np.zeros(sv_node.shape + (2,))
     two_pi = 2.0 * np.pi
     for b in range(B):
-        vox, amp, terms = _drive_map(spk, batch, preset, b, body_diagonals)
+        vox, amp, terms = _drive_map(lats[b], batch, preset, b, body_diagonals)
         if len(vox) == 0:
             continue
         phi = batch.phases[b][tuple(vox.T)]
         dp = np.where(amp != 0, direction[b][tuple(vox.T)], 0.0)
         tc = -two_pi * amp * np.sin(two_pi * phi) * dp       # tangent of a cos 2 pi phi
         ts = two_pi * amp * np.cos(two_pi * phi) * dp        # tangent of a sin 2 pi phi
-        for node, di, w in terms:
-            np.add.at(t_drv[b, :, di, 0], node, w * tc)
-            np.add.at(t_drv[b, :, di, 1], node, w * ts)
+        for spring, w in terms:
+            np.add.at(t_drv[b, :, 0], spring, w * tc)
+            np.add.at(t_drv[b, :, 1], spring, w * ts)
         if t_act is not None and n_surf[b] > 0:
             m = _surface_index(vox, batch, sv_node, n_surf, b)
             t_act[b, :n_surf[b], 0] = tc[m]
@@ -167,21 +170,21 @@ class _Runner:
 
     def _load(self, batch):
         """Pack the batch (engine at rest, every pair live) and load the kernels' tables
-        (`_load_tables`); returns dt, the steps, the sample steps and the spring table."""
+        (`_load_tables`); returns dt, the steps, the sample steps and the lattices."""
         e, p = self.eng, self.preset
         dt = e.time_step(batch)
         steps, samples = sample_times(dt, p.total_time, p.sample_interval, start=p.settle_time)
         e.dt = dt
         lats = e._pack(batch)
         e.n_done = 0
-        return dt, steps, samples, self._load_tables(lats)
+        self._load_tables(lats)
+        return dt, steps, samples, lats
 
     def _load_tables(self, lats):
-        """The AD fields' spring table and node parameters; every pair live."""
-        spk = self.ad.load(lats, self.preset)
+        """The AD fields' spring list and node parameters; every pair live."""
+        self.ad.load(lats, self.preset)
         self.ad.status.fill(OK)
         self.ad.fail_step.fill(-1)
-        return spk
 
     def _args(self, dt):
         p = self.preset
@@ -215,7 +218,9 @@ class _Segments(_Runner, SegmentedAdjoint):
     def fits_whole_run(self, batch_size, canvas, steps):
         n = int(self.preset.nodes_per_edge)
         nx, ny, nz = canvas
-        N = (n * nx + 1) * (n * ny + 1) * (n * nz + 1)
+        cells = (n * nx, n * ny, n * nz)
+        N = (n * nx + 1) * (n * ny + 1) * (n * nz + 1) + extra_node_capacity(
+            cells, check_joins(self.preset.joins))
         item = 8 if self.preset.precision == "f64" else 4
         slot = batch_size * N * self.slot_values() * item
         return (steps + 1) * slot <= ALL_STEPS_BYTES
@@ -262,7 +267,7 @@ class _Segments(_Runner, SegmentedAdjoint):
     # ---- forward: the engine (one segment: straight into the slots) ----------------------
     def begin(self, batch):
         p = self.preset
-        dt, steps, samples, self.spk = self._load(batch)
+        dt, steps, samples, self.lats = self._load(batch)
         assert steps == self.steps, (steps, self.steps)
         self.dt = dt
         self.args = self._args(dt)
@@ -325,11 +330,7 @@ class MassSpringAdjoint(_Segments):
         self._has = np.zeros(self.K + 1, dtype=np.int32)
 
     def _load_tables(self, lats):
-        """The dense spring table (for the phase map) and every spring's (node, direction)."""
-        dirs = lattice_dirs(self.eng.body_diagonals)
-        spk, _, dir_of = spring_table(lats, dirs, self.eng.N, self.eng.L_cell)
-        self._spring_at = [(lat.springs[:, 0], d) for lat, d in zip(lats, dir_of)]
-        return spk
+        """Nothing beyond the engine's own spring list (its gsp adjoints are per spring)."""
 
     def begin_reverse(self, ok):
         self.live = np.where(ok, OK, NONFINITE).astype(np.int32)   # failed pairs are skipped
@@ -360,14 +361,9 @@ class MassSpringAdjoint(_Segments):
 
     def phase_grad(self, batch):
         e, st = self.eng, self.st
-        B, N, D = self.spk.shape[:3]
-        gsp = st.gsp.to_numpy()
-        g_drv = np.zeros((B, N, D, 2))
-        for b, (node, d) in enumerate(self._spring_at):
-            g_drv[b, node, d] = gsp[b, :len(node)]
         sv, nsurf = self._contact_lists()
         g_act = st.gsv.to_numpy() if e._collide else None
-        return phase_grad(self.spk, batch, self.preset, g_drv, g_act, sv, nsurf,
+        return phase_grad(self.lats, batch, self.preset, st.gsp.to_numpy(), g_act, sv, nsurf,
                           e.body_diagonals)
 
 
@@ -408,7 +404,7 @@ class GeneratedMassSpringAdjoint(_Segments):
         e, ad = self.eng, self.ad
         sv, nsurf = self._contact_lists()
         g_act = ad.sv_act.grad.to_numpy() if ad.collide else None
-        return phase_grad(self.spk, batch, self.preset, ad.drv.grad.to_numpy(), g_act, sv,
+        return phase_grad(self.lats, batch, self.preset, ad.drv.grad.to_numpy(), g_act, sv,
                           nsurf, e.body_diagonals)
 
 
@@ -438,15 +434,15 @@ class MassSpringJVP(_Runner):
         """(fitness [B], d fitness along direction [B], trace, status); direction
         [B, nx, ny, nz] in cycles; trace_grad as in MassSpringGradient.value_and_grad."""
         e, ad, p = self.eng, self.ad, self.preset
-        dt, steps, samples, spk = self._load(batch)
+        dt, steps, samples, lats = self._load(batch)
         assert steps == self.steps, (steps, self.steps)
         args = self._args(dt)
         n_run = samples[-1]
         sample_at = {n: k for k, n in enumerate(samples)}
         tr = self._trace_field(len(samples))
         sv, nsurf = self._contact_lists()
-        t_drv, t_act = phase_tangent(spk, batch, p, np.asarray(direction, np.float64), sv,
-                                     nsurf, e.body_diagonals)
+        t_drv, t_act = phase_tangent(lats, ad.S, batch, p, np.asarray(direction, np.float64),
+                                     sv, nsurf, e.body_diagonals)
         # tangents zero but for the drive terms', set outside forward mode (Taichi's own copy
         # kernels cannot run inside it)
         fp = np.float32 if p.precision == "f32" else np.float64

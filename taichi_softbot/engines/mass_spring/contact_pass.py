@@ -15,21 +15,21 @@ def contact_pass(ad: ti.template(), a: ti.i32, t: ti.i32):
             dr = ad.tab[t]
             for c in range(ad.eng.n_cand[b]):
                 uv = ad.eng.cand[b, c]
-                n1, n2 = ad.eng.sv_node[b, uv[0]], ad.eng.sv_node[b, uv[1]]
+                n1, n2 = ad.eng.sv_corner[b, uv[0]], ad.eng.sv_corner[b, uv[1]]
                 c1 = ti.Vector([0.0, 0.0, 0.0])
                 w1 = ti.Vector([0.0, 0.0, 0.0])
                 c2 = ti.Vector([0.0, 0.0, 0.0])
                 w2 = ti.Vector([0.0, 0.0, 0.0])
-                for k in ti.static(ad.corner_offsets):
-                    c1 += ad.x[a, b, n1 + k]
-                    w1 += ad.v[a, b, n1 + k]
-                    c2 += ad.x[a, b, n2 + k]
-                    w2 += ad.v[a, b, n2 + k]
+                for k in ti.static(range(8)):
+                    c1 += ad.x[a, b, n1[k]]
+                    w1 += ad.v[a, b, n1[k]]
+                    c2 += ad.x[a, b, n2[k]]
+                    w2 += ad.v[a, b, n2[k]]
                 q1, q2 = ad.sv_act[b, uv[0]], ad.sv_act[b, uv[1]]
                 s1 = 1.0 + q1[0] * dr[0] + q1[1] * dr[1]
                 s2 = 1.0 + q2[0] * dr[0] + q2[1] * dr[1]
                 touch, fv = ad.eng._contact_force(c1 / 8, c2 / 8, w1 / 8, w2 / 8, s1, s2)
                 if touch:
-                    for k in ti.static(ad.corner_offsets):
-                        ad.f[a, b, n1 + k] -= fv
-                        ad.f[a, b, n2 + k] += fv
+                    for k in ti.static(range(8)):
+                        ad.f[a, b, n1[k]] -= fv
+                        ad.f[a, b, n2[k]] += fv

@@ -18,6 +18,7 @@ from ...errors import SimulationError
 from .. import ENGINES
 from ..base import (NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, drive_phase,
                    pair_loop_spread)
+from .joins import check_joins, extra_node_capacity, extra_spring_capacity
 from .lattice import (BODY_DIRS, EDGE_DIRS, FACE_DIRS, build_lattice, cell_size,
                       contact_candidates, stable_dt)
 
@@ -85,10 +86,19 @@ class MassSpringEngine(SteppedEngine):
                                   f"'{preset.self_collision}' needs nodes_per_edge 1, got "
                                   f"{self.n_sub}")
         nx, ny, nz = self.lattice_canvas
-        self.N = (nx + 1) * (ny + 1) * (nz + 1)
+        # nodes: the grid's (one per lattice point), then room for the further node copies
+        # that face joins give voxels touching along an edge or at a corner (joins.py): the
+        # most any morphology of the canvas can need, so every one fits; each pair's steps
+        # run over its own nodes only (n_nodes)
+        self.joins = check_joins(preset.joins)
+        self.N_grid = (nx + 1) * (ny + 1) * (nz + 1)
+        self.N = self.N_grid + extra_node_capacity(self.lattice_canvas, self.joins)
         n_dirs = len(EDGE_DIRS) + len(FACE_DIRS) + (len(BODY_DIRS) if body_diagonals else 0)
-        self.S = self.N * n_dirs                       # upper bound of springs per pair
+        # upper bound of springs per pair: one per (grid node, direction), plus a second edge
+        # spring where two voxels meet along an edge only (face joins)
+        self.S = self.N_grid * n_dirs + extra_spring_capacity(self.lattice_canvas, self.joins)
         B, N, S = batch_size, self.N, self.S
+        self.n_nodes = ti.field(ti.i32, shape=B)
         self.x = ti.Vector.field(3, float, shape=(B, N))
         self.v = ti.Vector.field(3, float, shape=(B, N))
         self.f = ti.Vector.field(3, float, shape=(B, N))
@@ -109,8 +119,9 @@ class MassSpringEngine(SteppedEngine):
         self.fail_step = ti.field(ti.i32, shape=B)
         self.trace_now = ti.Vector.field(3, float, shape=B)
         self.energies = ti.Vector.field(3, float, shape=B)   # kinetic, elastic, gravity
-        # self-collision: surface voxels (lowest corner node, drive coefficients a cos, a sin of
-        # 2 pi phi) and candidate pairs of them, listed at rest (see contact_candidates)
+        # self-collision: surface voxels (lowest corner grid node, their 8 corner nodes, drive
+        # coefficients a cos, a sin of 2 pi phi) and candidate pairs of them, listed at rest
+        # (see contact_candidates)
         self._collide = preset.self_collision != "off"
         nvox = nx * ny * nz
         U = nvox if self._collide else 1
@@ -119,6 +130,7 @@ class MassSpringEngine(SteppedEngine):
         per_voxel = int(((offs ** 2).sum(1) < COLLISION_RADIUS ** 2).sum() - 1) // 2
         C = nvox * per_voxel if self._collide else 1
         self.sv_node = ti.field(ti.i32, shape=(B, U))
+        self.sv_corner = ti.Vector.field(8, ti.i32, shape=(B, U))
         self.sv_act = ti.Vector.field(2, float, shape=(B, U))
         self.cand = ti.Vector.field(2, ti.i32, shape=(B, C))
         self.n_surf = ti.field(ti.i32, shape=B)
@@ -126,8 +138,6 @@ class MassSpringEngine(SteppedEngine):
         self.cen = ti.Vector.field(3, float, shape=(B, U))
         self.cvel = ti.Vector.field(3, float, shape=(B, U))
         self.csc = ti.field(float, shape=(B, U))
-        self._corner_offsets = [a * (ny + 1) * (nz + 1) + c * (nz + 1) + d
-                                for a in (0, 1) for c in (0, 1) for d in (0, 1)]
         p = preset
         self._envelope = p.self_collision == "envelope"
         self._c_reach = (0.75 if self._envelope else 0.5) * p.voxel_size  # times (s_i + s_j)
@@ -164,11 +174,13 @@ class MassSpringEngine(SteppedEngine):
         first = np.zeros((B, N + 1), dtype=np.int32)
         other = np.zeros((B, S), dtype=np.int32)
         sp = np.zeros((B, S, 5))
+        n_nodes = np.zeros(B, dtype=np.int32)
         x0 = np.zeros((B, N, 3))
         mass = np.zeros((B, N))
         weight = np.zeros((B, N))
         L, Lc = p.voxel_size, self.L_cell
         for b, lat in enumerate(lats):
+            nb = n_nodes[b] = len(lat.mass)      # the pair's nodes; the slots after are unused
             m = lat.mass
             movable = (m > 0) & ~lat.fixed
             inv_m = np.where(movable, 1.0 / np.where(m > 0, m, 1.0), 0.0)
@@ -176,21 +188,21 @@ class MassSpringEngine(SteppedEngine):
             # diameter L, 3 pi mu L, spread over its area pi L^2; L the voxel edge whatever
             # the refinement), plus the ground dashpot
             area = lat.area_pos.sum(1) + lat.area_neg.sum(1)
-            nodep[b, :, NP_INV_M] = inv_m
-            nodep[b, :, NP_GAMMA] = (lat.ground_c + 3 * p.viscosity / L * area) * inv_m
+            nodep[b, :nb, NP_INV_M] = inv_m
+            nodep[b, :nb, NP_GAMMA] = (lat.ground_c + 3 * p.viscosity / L * area) * inv_m
             # quadratic form drag 0.5 rho_f C_d A v^2 on faces moving along their outward normal
             q = 0.5 * p.fluid_density * p.drag_coefficient
-            nodep[b, :, NP_QPOS:NP_QPOS + 3] = q * lat.area_pos * inv_m[:, None]
-            nodep[b, :, NP_QNEG:NP_QNEG + 3] = q * lat.area_neg * inv_m[:, None]
+            nodep[b, :nb, NP_QPOS:NP_QPOS + 3] = q * lat.area_pos * inv_m[:, None]
+            nodep[b, :nb, NP_QNEG:NP_QNEG + 3] = q * lat.area_neg * inv_m[:, None]
             # floor penalty: stiffness E L per voxel split over its corners like the mass
             # (rate k/m = E / (rho L^2), preset E and density), dashpot ratio collision_damping
             kc_rate = p.youngs_modulus / (p.density * Lc * Lc)
-            nodep[b, :, NP_KC] = np.where(movable, kc_rate, 0.0)
+            nodep[b, :nb, NP_KC] = np.where(movable, kc_rate, 0.0)
             cc_rate = 2 * p.collision_damping * math.sqrt(kc_rate)
-            nodep[b, :, NP_CC] = np.where(movable, cc_rate, 0.0)
+            nodep[b, :nb, NP_CC] = np.where(movable, cc_rate, 0.0)
             # Coulomb friction against the floor, from the materials of the node's voxels
-            nodep[b, :, NP_MUS] = lat.mu_s
-            nodep[b, :, NP_MUD] = lat.mu_d
+            nodep[b, :nb, NP_MUS] = lat.mu_s
+            nodep[b, :nb, NP_MUD] = lat.mu_d
             n = len(lat.k)
             first[b, 1:] = np.cumsum(np.bincount(lat.springs[:, 0], minlength=N))
             other[b, :n] = lat.springs[:, 1]
@@ -201,11 +213,11 @@ class MassSpringEngine(SteppedEngine):
             sp[b, :n, 2] = lat.l0
             sp[b, :n, 3] = lat.l0 * lat.act_sin
             sp[b, :n, 4] = lat.l0 * lat.act_cos
-            x0[b] = lat.x0
-            mass[b] = m
-            weight[b] = lat.weight
+            x0[b, :nb] = lat.x0
+            mass[b, :nb] = m
+            weight[b, :nb] = lat.weight
         if self._collide:
-            self._pack_collisions(batch, props)
+            self._pack_collisions(batch, props, lats)
         fp = np.float32 if self.preset.precision == "f32" else np.float64
         self.nodep.from_numpy(nodep.astype(fp))
         self.first.from_numpy(first)
@@ -215,31 +227,41 @@ class MassSpringEngine(SteppedEngine):
         self.x.from_numpy(x0.astype(fp))
         self.mass.from_numpy(mass.astype(fp))
         self.weight.from_numpy(weight.astype(fp))
+        self.n_nodes.from_numpy(n_nodes)
         self._reset()
+        self._lats = lats
+        self._packs = getattr(self, "_packs", 0) + 1
         return lats
 
-    def _pack_collisions(self, batch: BatchInput, props):
+    def _pack_collisions(self, batch: BatchInput, props, lats):
         """Surface voxels and candidate pairs of every pair, listed once at rest; a surface
-        voxel's contact size swings with its own signed drive strain."""
+        voxel's contact size swings with its own signed drive strain. A voxel's centre is
+        the mean of its own 8 corner nodes (lattice corner_ids; self-collision runs at
+        nodes_per_edge 1, so cells are voxels)."""
         B = self.batch_size
         nx, ny, nz = self.canvas
         U, C = self.sv_node.shape[1], self.cand.shape[1]
         sv_node = np.zeros((B, U), dtype=np.int32)
+        sv_corner = np.zeros((B, U, 8), dtype=np.int32)
         sv_act = np.zeros((B, U, 2))
         cand = np.zeros((B, C, 2), dtype=np.int32)
         n_surf = np.zeros(B, dtype=np.int32)
         n_cand = np.zeros(B, dtype=np.int32)
         for b in range(B):
             surf, pairs = contact_candidates(batch.materials[b] != 0, self.preset.self_collision,
-                                             COLLISION_RADIUS)
+                                             COLLISION_RADIUS, lats[b])
             n_surf[b], n_cand[b] = len(surf), len(pairs)
             sv_node[b, :len(surf)] = (surf[:, 0] * (ny + 1) + surf[:, 1]) * (nz + 1) + surf[:, 2]
+            row = -np.ones((nx, ny, nz), dtype=np.int64)
+            row[tuple(lats[b].cells.T)] = np.arange(len(lats[b].cells))
+            sv_corner[b, :len(surf)] = lats[b].corner_ids[row[tuple(surf.T)]]
             a = props.amplitude[b][tuple(surf.T)]
             phi = batch.phases[b][tuple(surf.T)]
             sv_act[b, :len(surf), 0] = np.where(a != 0, a * np.cos(2 * np.pi * phi), 0.0)
             sv_act[b, :len(surf), 1] = np.where(a != 0, a * np.sin(2 * np.pi * phi), 0.0)
             cand[b, :len(pairs)] = pairs
         self.sv_node.from_numpy(sv_node)
+        self.sv_corner.from_numpy(sv_corner)
         self.sv_act.from_numpy(sv_act.astype(np.float32 if self.preset.precision == "f32"
                                              else np.float64))
         self.cand.from_numpy(cand)
@@ -326,12 +348,12 @@ class MassSpringEngine(SteppedEngine):
         stiffness E L, undamped; contact: touching, distance < 0.5 (s_i + s_j), stiffness E L,
         dashpot ratio collision_damping on the approach speed (never pulling)."""
         for u in range(self.n_surf[b]):
-            n0 = self.sv_node[b, u]
+            nodes = self.sv_corner[b, u]
             c = ti.Vector([0.0, 0.0, 0.0])
             w = ti.Vector([0.0, 0.0, 0.0])
-            for a in ti.static(self._corner_offsets):
-                c += self.x[b, n0 + a]
-                w += self.v[b, n0 + a]
+            for a in ti.static(range(8)):
+                c += self.x[b, nodes[a]]
+                w += self.v[b, nodes[a]]
             self.cen[b, u] = c / 8
             self.cvel[b, u] = w / 8
             q = self.sv_act[b, u]
@@ -342,10 +364,10 @@ class MassSpringEngine(SteppedEngine):
                                             self.cvel[b, uv[0]], self.cvel[b, uv[1]],
                                             self.csc[b, uv[0]], self.csc[b, uv[1]])
             if touch:
-                n1, n2 = self.sv_node[b, uv[0]], self.sv_node[b, uv[1]]
-                for a in ti.static(self._corner_offsets):
-                    self.f[b, n1 + a] = self.f[b, n1 + a] - fv
-                    self.f[b, n2 + a] = self.f[b, n2 + a] + fv
+                n1, n2 = self.sv_corner[b, uv[0]], self.sv_corner[b, uv[1]]
+                for a in ti.static(range(8)):
+                    self.f[b, n1[a]] = self.f[b, n1[a]] - fv
+                    self.f[b, n2[a]] = self.f[b, n2[a]] + fv
 
     @ti.func
     def _node_update(self, xi, vi, fi, npar, dt, g, floor_z):
@@ -436,7 +458,7 @@ class MassSpringEngine(SteppedEngine):
         # after i's own springs f[i] is complete and i can move at once: no spring of this step
         # reads it again. Each spring is evaluated once, with no atomics, in a fixed order.
         # (So every force uses start-of-step positions and velocities: a Jacobi step.)
-        for i in range(self.N):
+        for i in range(self.n_nodes[b]):
             xi = self.x[b, i]
             vi = self.v[b, i]
             fi = self.f[b, i]
@@ -468,7 +490,7 @@ class MassSpringEngine(SteppedEngine):
     def _trace_pair(self, b):
         """trace_now[b] = the free end: the trace-weighted mean of pair b's nodes now."""
         tr = ti.Vector([0.0, 0.0, 0.0])
-        for i in range(self.N):
+        for i in range(self.n_nodes[b]):
             w = self.weight[b, i]
             if w != 0:
                 tr += w * self.x[b, i]
@@ -501,7 +523,7 @@ class MassSpringEngine(SteppedEngine):
             for q in range(count):
                 if self.status[b] == OK:
                     self._step(b, n0 + q, dt, settle, omega, g, lim2, floor_z)
-                for i in range(self.N):
+                for i in range(self.n_nodes[b]):
                     xs[j0 + q + 1, b, i] = self.x[b, i]
                     vs[j0 + q + 1, b, i] = self.v[b, i]
                     if ti.static(self._record_force):
@@ -525,11 +547,11 @@ class MassSpringEngine(SteppedEngine):
                 sn = ti.sin(omega * t)
                 cs = ti.cos(omega * t)
             ek, ee, eg = 0.0, 0.0, 0.0
-            for i in range(self.N):
+            for i in range(self.n_nodes[b]):
                 m = self.mass[b, i]
                 ek += 0.5 * m * self.v[b, i].dot(self.v[b, i])
                 eg += m * g * self.x[b, i][2]
-            for i in range(self.N):
+            for i in range(self.n_nodes[b]):
                 for s in range(self.first[b, i], self.first[b, i + 1]):
                     q = self.sp[b, s]
                     ext = (self.x[b, self.other[b, s]] - self.x[b, i]).norm() - (
@@ -549,26 +571,35 @@ class MassSpringEngine(SteppedEngine):
         return self.trace_now.to_numpy()
 
     def positions(self) -> np.ndarray:
-        """[B, N, 3] node positions now (m); node n = (i * (ny+1) + j) * (nz+1) + k."""
+        """[B, N, 3] node positions now (m), in the engine's node slots like x0, v and mass:
+        the grid's first, node n = (i * (ny+1) + j) * (nz+1) + k for n < N_grid (the first
+        copy where a face-joined lattice has several), then the further node copies
+        (joins.py; slots past a pair's n_nodes are unused and stay at 0)."""
         return self.x.to_numpy()
 
     # -- per-voxel records -------------------------------------------------------------------
     def voxel_centres(self, voxels, V: int) -> np.ndarray:
         """[B, V, 3] the centres (m) of each pair's voxels `voxels[b]` ([V_b, 3] canvas
-        indices) now: the mean of the voxel's 8 corner nodes (with refinement, the voxel's
-        own corners, n cells apart); NaN past V_b. Fields sized [B, V] on first use."""
-        if getattr(self, "_rec_key", None) != (V, [v.tobytes() for v in voxels]):
+        indices) now: the mean of the voxel's own 8 corner nodes (with refinement, the
+        corners of its corner cells, n cells apart; with face joins, its own copies); NaN
+        past V_b. Fields sized [B, V] on first use."""
+        key = (V, self._packs, [v.tobytes() for v in voxels])
+        if getattr(self, "_rec_key", None) != key:
             if getattr(self, "_rec_node", None) is None or self._rec_node.shape[1] != V:
-                self._rec_node = ti.field(ti.i32, shape=(self.batch_size, V))
+                self._rec_node = ti.Vector.field(8, ti.i32, shape=(self.batch_size, V))
                 self._rec_pos = ti.Vector.field(3, float, shape=(self.batch_size, V))
             n = self.n_sub
-            _, NY, NZ = self.lattice_canvas
-            node = -np.ones((self.batch_size, V), dtype=np.int32)
+            node = -np.ones((self.batch_size, V, 8), dtype=np.int32)
+            corners = np.array([(a, e, d) for a in (0, 1) for e in (0, 1) for d in (0, 1)])
             for b, vox in enumerate(voxels):
-                c = n * vox
-                node[b, :len(vox)] = (c[:, 0] * (NY + 1) + c[:, 1]) * (NZ + 1) + c[:, 2]
+                lat = self._lats[b]
+                row = -np.ones(self.lattice_canvas, dtype=np.int64)
+                row[tuple(lat.cells.T)] = np.arange(len(lat.cells))
+                for q, c in enumerate(corners):
+                    cell = n * vox + (n - 1) * c      # the voxel's cell at its corner c
+                    node[b, :len(vox), q] = lat.corner_ids[row[tuple(cell.T)], q]
             self._rec_node.from_numpy(node)
-            self._rec_key = (V, [v.tobytes() for v in voxels])
+            self._rec_key = key
         self._centres()
         out = self._rec_pos.to_numpy()
         for b, vox in enumerate(voxels):
@@ -577,15 +608,12 @@ class MassSpringEngine(SteppedEngine):
 
     @ti.kernel
     def _centres(self):
-        n = ti.static(self.n_sub)
-        P = ti.static((self.lattice_canvas[1] + 1) * (self.lattice_canvas[2] + 1))
-        Q = ti.static(self.lattice_canvas[2] + 1)
         for b, v in self._rec_node:
-            n0 = self._rec_node[b, v]
+            nodes = self._rec_node[b, v]
             c = ti.Vector([0.0, 0.0, 0.0])
-            if n0 >= 0:
-                for a, e, d in ti.static(ti.ndrange(2, 2, 2)):
-                    c += self.x[b, n0 + n * (a * P + e * Q + d)]
+            if nodes[0] >= 0:
+                for a in ti.static(range(8)):
+                    c += self.x[b, nodes[a]]
             self._rec_pos[b, v] = c / 8
 
 

@@ -1,7 +1,9 @@
 """Numpy set-up of the corner-node spring lattice of one voxel morphology (no Taichi here).
 
 Nodes sit at voxel corners, node (i, j, k) at L * (i, j, k), flat index
-n = (i * (ny + 1) + j) * (nz + 1) + k. Every filled voxel adds springs along its 12 edges and
+n = (i * (ny + 1) + j) * (nz + 1) + k; with `preset.joins` "face" (the default) voxels that
+touch only along an edge or at a corner get their own copies of the nodes there, numbered
+after the grid's (joins.py). Every filled voxel adds springs along its 12 edges and
 12 face diagonals (optionally its 4 body diagonals); springs shared by neighbouring voxels add
 their stiffness. Each voxel's mass (and its share of the ground dashpot) is split equally over
 its 8 corners. See docs/engine-mass-spring.md for the calibration to Young's modulus.
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...materials import voxel_properties
+from .joins import corner_nodes
 
 # Spring directions stored at their lower node: 3 edges, 6 face diagonals, 4 body diagonals.
 EDGE_DIRS = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
@@ -71,7 +74,8 @@ def _voxel_springs(body_diagonals: bool):
 
 @dataclass
 class Lattice:
-    """Arrays of one morphology's lattice, nodes over the whole canvas (massless outside it)."""
+    """Arrays of one morphology's lattice: the grid's nodes over the whole canvas (massless
+    outside it), then the further node copies of a face-joined lattice (joins.py)."""
     x0: np.ndarray          # [N, 3] rest positions, m
     mass: np.ndarray        # [N] kg (0: no voxel touches this node)
     fixed: np.ndarray       # [N] bool, clamped nodes (corners of fixed voxels)
@@ -90,6 +94,10 @@ class Lattice:
     k_node_max: float       # largest spring stiffness
     n_voxels: int
     c_mat: np.ndarray = None  # [S] Kelvin-Voigt dashpot of the material, N s/m (tau k)
+    cells: np.ndarray = None        # [V, 3] the filled cells (np.argwhere order)
+    corner_ids: np.ndarray = None   # [V, 8] the node at each corner of each cell (CORNERS order)
+    n_grid: int = 0                 # grid nodes (one per lattice point); further copies after
+    voxel_spring: np.ndarray = None  # [V, n_local] spring of each cell's local spring (-1: none)
 
 
 def refine(materials, fixed, phases, free_end, n: int, props=None):
@@ -145,9 +153,12 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
     nx, ny, nz = materials.shape
     L = cell_size(preset)
     shape_n = (nx + 1, ny + 1, nz + 1)
-    N = int(np.prod(shape_n))
+    n_grid = int(np.prod(shape_n))
     filled = materials != 0
-    vox = np.argwhere(filled)                                   # [V, 3]
+    # the node of every corner of every cell: one per lattice point (joins "all"), or one per
+    # face-joined group of cells around it (joins "face", see joins.py)
+    vox, corner_ids, point = corner_nodes(filled, preset.joins)
+    N = len(point)
     # per-voxel material values: E (Pa), density, signed drive strain. The lattice's Poisson
     # ratio is 1/4 whatever the material's (see spring_constants): it is not read here.
     E_v = props.youngs_modulus[filled]
@@ -156,10 +167,6 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
     amp_v = props.amplitude[filled]
     phi_v = phases[filled]
 
-    def nid(ijk):  # flat node index of integer node coordinates [..., 3]
-        return (ijk[..., 0] * shape_n[1] + ijk[..., 1]) * shape_n[2] + ijk[..., 2]
-
-    corner_ids = nid(vox[:, None, :] + CORNERS[None, :, :])    # [V, 8]
     mass = np.zeros(N)
     np.add.at(mass, corner_ids.ravel(), np.repeat(m_v / 8, 8))
     fixed_n = np.zeros(N, dtype=bool)
@@ -182,13 +189,12 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
             off = np.zeros(3, dtype=int)
             off[axis] = sign
             nb = pad[tuple(vox[:, a] + 1 + off[a] for a in range(3))]
-            ex = vox[~nb]
             # the face's 4 corners: corners with local coordinate along axis = 1 (+) or 0 (-)
-            sel = CORNERS[CORNERS[:, axis] == (1 if sign > 0 else 0)]
-            ids = nid(ex[:, None, :] + sel[None, :, :]).ravel()
+            sel = np.flatnonzero(CORNERS[:, axis] == (1 if sign > 0 else 0))
+            ids = corner_ids[~nb][:, sel].ravel()
             np.add.at(area[:, axis], ids, L * L / 4)
 
-    # springs: per-voxel contributions accumulated on (lower node, direction). Every spring
+    # springs: per-voxel contributions accumulated on their pair of nodes. Every spring
     # lies inside the voxels that hold it (an edge or face diagonal), never across two: one
     # on a face or edge shared by voxels of different E is their contributions in parallel
     # (k = sum k_v), the right rule for a bond in the interface, whose two sides stretch
@@ -196,49 +202,67 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
     # and combine in series by themselves (compliance L_a / E_a + L_b / E_b along a load
     # path; tests/test_materials.py checks a two-material bar against it). Voxelyze's
     # harmonic mean 2 E_a E_b / (E_a + E_b) is the rule of a beam that spans two voxels
-    # (voxel_body), not of this lattice.
+    # (voxel_body), not of this lattice. Two voxels meeting only along an edge share no
+    # node under face joins, so each keeps its own spring on that edge.
     local, dirs = _voxel_springs(body_diagonals)
     ke, kf, kb = spring_constants(E_v, L, body_diagonals)
     kvals = [ke, kf, kb]
-    D = len(dirs)
-    K = np.zeros((N, D))
-    KS = np.zeros((N, D))   # sum k_v a cos(2 pi phi) over active contributors
-    KC = np.zeros((N, D))   # sum k_v a sin(2 pi phi)
-    CM = np.zeros((N, D))   # sum tau_v k_v: the material's Kelvin-Voigt dashpots
     tau_v = kelvin_voigt_time(E_v, preset) if len(E_v) else np.zeros(0)
     # the voxel's signed strain amplitude a_v (CTE times the temperature swing): a shared
     # spring's rest length follows the stiffness-weighted mean of its voxels' strains
     cphi = np.where(amp_v != 0, amp_v * np.cos(2 * np.pi * phi_v), 0.0)
     sphi = np.where(amp_v != 0, amp_v * np.sin(2 * np.pi * phi_v), 0.0)
-    for start, di, kind in local:
-        ids = nid(vox + start)
-        kv = kvals[kind]
-        np.add.at(K[:, di], ids, kv)
-        np.add.at(KS[:, di], ids, kv * cphi)
-        np.add.at(KC[:, di], ids, kv * sphi)
-        np.add.at(CM[:, di], ids, kv * tau_v)
-    node_i, dir_i = np.nonzero(K > 0)          # sorted by node, then direction
-    dvec = np.array(dirs)[dir_i]
-    ijk = np.stack(np.unravel_index(node_i, shape_n), axis=1)
-    node_j = nid(ijk + dvec)
-    k = K[node_i, dir_i]
+    V = len(vox)
+    # every (voxel, local spring) contribution, local springs outer and voxels inner: the
+    # order the sums below add them in
+    ca = np.repeat([_corner_index(start) for start, _, _ in local], V)
+    cb = np.repeat([_corner_index(np.add(start, dirs[di])) for start, di, _ in local], V)
+    di_c = np.repeat([di for _, di, _ in local], V)
+    v_c = np.tile(np.arange(V), len(local))
+    kv_c = np.concatenate([kvals[kind] for _, _, kind in local]) if V else np.zeros(0)
+    na, nb_ = corner_ids[v_c, ca], corner_ids[v_c, cb]
+    lo, hi = np.minimum(na, nb_), np.maximum(na, nb_)
+    # one spring per (lower node, direction, upper node), sorted by lower node then direction
+    # (with one node per point: the corner lattice's order, by node then direction)
+    key = (lo * len(dirs) + di_c) * N + hi
+    uniq, inv = np.unique(key, return_inverse=True)
+    S_all = len(uniq)
+    K = np.zeros(S_all)
+    KS = np.zeros(S_all)    # sum k_v a cos(2 pi phi) over active contributors
+    KC = np.zeros(S_all)    # sum k_v a sin(2 pi phi)
+    CM = np.zeros(S_all)    # sum tau_v k_v: the material's Kelvin-Voigt dashpots
+    np.add.at(K, inv, kv_c)
+    np.add.at(KS, inv, kv_c * cphi[v_c])
+    np.add.at(KC, inv, kv_c * sphi[v_c])
+    np.add.at(CM, inv, kv_c * tau_v[v_c])
+    node_i = (uniq // N) // len(dirs)
+    node_j = uniq % N
+    dvec = np.array(dirs)[(uniq // N) % len(dirs)].reshape(-1, 3)
     # springs between two clamped nodes never move anything: leave them out
-    keep = ~(fixed_n[node_i] & fixed_n[node_j])
-    node_i, node_j, dir_i, dvec, k = node_i[keep], node_j[keep], dir_i[keep], dvec[keep], k[keep]
-    act_sin = KS[node_i, dir_i] / k
-    act_cos = KC[node_i, dir_i] / k
+    keep = (K > 0) & ~(fixed_n[node_i] & fixed_n[node_j])
+    index = np.where(keep, np.cumsum(keep) - 1, -1)     # kept spring of each unique one
+    node_i, node_j, dvec, k = node_i[keep], node_j[keep], dvec[keep], K[keep]
+    act_sin = KS[keep] / k
+    act_cos = KC[keep] / k
     l0 = L * np.sqrt((dvec ** 2).sum(axis=1))
     # bond dashpot: ratio bond_damping of the critical damping of the spring's two nodes
     mu = mass[node_i] * mass[node_j] / (mass[node_i] + mass[node_j])
     c = 2 * preset.bond_damping * np.sqrt(mu * k)
-    c_mat = CM[node_i, dir_i]
-    x0 = L * np.stack(np.unravel_index(np.arange(N), shape_n), axis=1).astype(np.float64)
+    c_mat = CM[keep]
+    x0 = L * np.stack(np.unravel_index(point, shape_n), axis=1).astype(np.float64)
     return Lattice(x0=x0, mass=mass, fixed=fixed_n, ground_c=ground_c, area_pos=area_pos,
                    area_neg=area_neg, weight=w, mu_s=mu_s, mu_d=mu_d,
                    springs=np.stack([node_i, node_j], axis=1).astype(np.int32), k=k, c=c, l0=l0,
                    act_sin=act_sin, act_cos=act_cos,
-                   k_node_max=float(K.max()) if K.size else 0.0, n_voxels=int(len(vox)),
-                   c_mat=c_mat)
+                   k_node_max=float(K.max()) if K.size else 0.0, n_voxels=int(V),
+                   c_mat=c_mat, cells=vox, corner_ids=corner_ids, n_grid=n_grid,
+                   voxel_spring=index[inv].reshape(len(local), V).T if V else
+                   np.zeros((0, len(local)), dtype=np.int64))
+
+
+def _corner_index(offset) -> int:
+    """Index in CORNERS of a local corner offset (a, b, c) in {0, 1}^3."""
+    return int(4 * offset[0] + 2 * offset[1] + offset[2])
 
 
 def stable_dt(preset, youngs_moduli, densities, body_diagonals: bool = False) -> float:
@@ -275,10 +299,13 @@ def surface_voxels(filled: np.ndarray) -> np.ndarray:
     return np.argwhere(filled & (nb < 6))
 
 
-def contact_candidates(filled: np.ndarray, mode: str, radius: float = 2.5):
+def contact_candidates(filled: np.ndarray, mode: str, radius: float = 2.5, lat=None):
     """Surface voxels and the pairs (indices into them) that may collide: rest centre distance
     below `radius` voxel edges and, for "envelope", more than 3 face-bond hops apart (Voxelyze),
-    for "contact", sharing no corner node (those are already joined by springs)."""
+    for "contact", sharing no node (those are already joined by springs): with one node per
+    lattice point no corner; given the voxels' lattice `lat` (nodes_per_edge 1), no node of
+    its corner_ids (with face joins voxels touching along an edge or at a corner only have
+    their own nodes there)."""
     from scipy import sparse
     from scipy.spatial import cKDTree
 
@@ -288,7 +315,13 @@ def contact_candidates(filled: np.ndarray, mode: str, radius: float = 2.5):
     pairs = cKDTree(surf.astype(float)).query_pairs(radius - 1e-9, output_type="ndarray")
     if len(pairs) == 0:
         return surf, np.zeros((0, 2), dtype=np.int32)
-    if mode == "contact":
+    if mode == "contact" and lat is not None:
+        row = -np.ones(filled.shape, dtype=np.int64)
+        row[tuple(lat.cells.T)] = np.arange(len(lat.cells))
+        c = lat.corner_ids[row[tuple(surf.T)]]                  # [U, 8]
+        a, b = c[pairs[:, 0]], c[pairs[:, 1]]
+        keep = ~(a[:, :, None] == b[:, None, :]).any(axis=(1, 2))
+    elif mode == "contact":
         keep = np.abs(surf[pairs[:, 0]] - surf[pairs[:, 1]]).max(axis=1) >= 2
     else:
         vox = np.argwhere(filled)

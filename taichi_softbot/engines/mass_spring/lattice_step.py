@@ -9,7 +9,7 @@ overwrite, which is what Taichi's reverse mode needs:
 
 * `contacts`: the self-collision forces from slot j, added into f[j];
 * `spring_pass` (spring_pass.py): the spring forces from slot j, added into f[j] (each spring
-  once, from a dense (node, direction) table);
+  once, from the lattice's spring list: its two nodes, whatever the node layout);
 * `nodes`: the node update (external forces, drag, floor, symplectic Euler) under f[j].
 
 Run serially on a CPU (one pair, or few threads) they add the forces in the engine's order,
@@ -20,66 +20,53 @@ import taichi as ti
 
 from ..base import drive_phase
 from .engine import N_NODE_PARAMS, MassSpringEngine
-from .lattice import BODY_DIRS, EDGE_DIRS, FACE_DIRS
 from .contact_pass import contact_pass
 from .node_pass import node_pass
 from .spring_pass import spring_pass
 
 
-def spring_table(lats, dirs, N: int, cell: float):
-    """The lattices' springs in a dense (node, direction) table: spk [B, N, D, 3] (k, c, l0),
-    drv [B, N, D, 2] (l0 A, l0 B; 0 where a node has no spring in a direction), and per pair
-    the direction index of each spring in the lattice's storage order. cell: the lattice's
-    cell edge (m). c is the spring's whole dashpot: its bond dashpot plus the material's
-    Kelvin-Voigt one (tau k), both along the spring, as in the engine's own step."""
-    B, D = len(lats), len(dirs)
-    spk = np.zeros((B, N, D, 3))
-    drv = np.zeros((B, N, D, 2))
-    look = np.full(27, -1, dtype=np.int64)          # direction (+1 coded base 3) -> d
-    for k, dvec in enumerate(dirs):
-        look[int(np.dot(np.add(dvec, 1), (9, 3, 1)))] = k
-    dir_of = []
+def spring_table(lats, S: int):
+    """The lattices' springs as per-pair lists in the lattice's storage order (by lower node,
+    then direction): ends [B, S, 2] (node i < node j), spk [B, S, 3] (k, c, l0), drv [B, S, 2]
+    (l0 A, l0 B), zero past a pair's springs (k = 0: no force), and the spring counts [B].
+    c is the spring's whole dashpot: its bond dashpot plus the material's Kelvin-Voigt one
+    (tau k), both along the spring, as in the engine's own step."""
+    B = len(lats)
+    ends = np.zeros((B, S, 2), dtype=np.int32)
+    spk = np.zeros((B, S, 3))
+    drv = np.zeros((B, S, 2))
+    count = np.zeros(B, dtype=np.int32)
     for b, lat in enumerate(lats):
-        i, j = lat.springs[:, 0], lat.springs[:, 1]
-        dv = np.rint((lat.x0[j] - lat.x0[i]) / cell).astype(np.int64)
-        d = look[(dv + 1) @ np.array([9, 3, 1])]
-        spk[b, i, d] = np.stack([lat.k, lat.c + lat.c_mat, lat.l0], axis=1)
-        drv[b, i, d, 0] = lat.l0 * lat.act_sin
-        drv[b, i, d, 1] = lat.l0 * lat.act_cos
-        dir_of.append(d)
-    return spk, drv, dir_of
-
-
-def lattice_dirs(body_diagonals: bool):
-    """The stored spring directions (lower node to upper): edges, faces, body diagonals."""
-    return EDGE_DIRS + FACE_DIRS + (BODY_DIRS if body_diagonals else [])
+        n = count[b] = len(lat.k)
+        ends[b, :n] = lat.springs
+        spk[b, :n] = np.stack([lat.k, lat.c + lat.c_mat, lat.l0], axis=1)
+        drv[b, :n, 0] = lat.l0 * lat.act_sin
+        drv[b, :n, 1] = lat.l0 * lat.act_cos
+    return ends, spk, drv, count
 
 
 @ti.data_oriented
 class LatticeAD:
     """The fields of the AD kernels for the B pairs of one engine: `slots` time slots of the
-    state and force, and the dense spring table (k = 0 where a node has no spring in a
-    direction). grad: adjoints (reverse mode); dual: tangents (forward mode; a step then
+    state and force, and the spring list (the engine's spring capacity per pair; k = 0 past a
+    pair's springs). grad: adjoints (reverse mode); dual: tangents (forward mode; a step then
     clears the tangent of what it overwrites, as a forward-mode store adds to it)."""
 
     def __init__(self, eng: MassSpringEngine, slots: int, tab: int, grad=False, dual=False):
         self.eng = eng
-        self.B, self.N = eng.batch_size, eng.N
+        self.B, self.N, self.S = eng.batch_size, eng.N, eng.S
         self.slots = slots
         self.grad, self.dual = bool(grad), bool(dual)
         self.collide = eng._collide
-        nx, ny, nz = eng.lattice_canvas
-        self.dirs = lattice_dirs(eng.body_diagonals)
-        self.D = len(self.dirs)
-        P, Q = (ny + 1) * (nz + 1), nz + 1
-        self.offs = [a * P + b * Q + c for a, b, c in self.dirs]      # flat node offset, > 0
-        B, N, D = self.B, self.N, self.D
+        B, N, S = self.B, self.N, self.S
         kw = dict(needs_grad=self.grad, needs_dual=self.dual)
         self.x = ti.Vector.field(3, float, shape=(slots, B, N), **kw)
         self.v = ti.Vector.field(3, float, shape=(slots, B, N), **kw)
         self.f = ti.Vector.field(3, float, shape=(slots, B, N), **kw)    # total force, N
-        self.spk = ti.Vector.field(3, float, shape=(B, N, D))           # k, c, l0
-        self.drv = ti.Vector.field(2, float, shape=(B, N, D), **kw)     # l0 A, l0 B
+        self.ends = ti.Vector.field(2, ti.i32, shape=(B, S))            # nodes i < j
+        self.n_springs = ti.field(ti.i32, shape=B)
+        self.spk = ti.Vector.field(3, float, shape=(B, S))              # k, c, l0
+        self.drv = ti.Vector.field(2, float, shape=(B, S), **kw)        # l0 A, l0 B
         # material (Kelvin-Voigt) dashpots tau k, N s/m; the pass runs only when there are any
         self.nodep = ti.Vector.field(N_NODE_PARAMS, float, shape=(B, N))
         self.tab = ti.Vector.field(2, float, shape=max(int(tab), 1))   # drive (sin, cos)
@@ -87,7 +74,6 @@ class LatticeAD:
         self.fail_step = ti.field(ti.i32, shape=B)
         U = eng.sv_act.shape[1]
         self.sv_act = ti.Vector.field(2, float, shape=(B, U), **kw)     # contact drive
-        self.corner_offsets = eng._corner_offsets
         cfg = ti.lang.impl.current_cfg()
         # on a CPU with few threads (or one pair) a serial task beats contended atomics
         self.serial = cfg.arch in (ti.x64, ti.arm64) and (B <= 2 or cfg.cpu_max_num_threads <= 2)
@@ -95,22 +81,23 @@ class LatticeAD:
     def field_bytes(self) -> int:
         """Bytes of these fields (values plus adjoints or tangents)."""
         item = 8 if ti.lang.impl.get_runtime().default_fp == ti.f64 else 4
-        B, N, D, S = self.B, self.N, self.D, self.slots
+        B, N, S, T = self.B, self.N, self.S, self.slots
         per = 2 if (self.grad or self.dual) else 1
-        n = S * B * N * 9 * per + B * N * D * (3 + 2 * per) + B * N * N_NODE_PARAMS
+        n = T * B * N * 9 * per + B * S * (3 + 2 * per) + B * N * N_NODE_PARAMS
         n += 2 * self.tab.shape[0] + self.sv_act.shape[1] * B * 2 * per
-        return int(n * item + 8 * B)
+        return int(n * item + 8 * B * S + 12 * B)
 
     # ---- set-up -------------------------------------------------------------------------
-    def load(self, lats, preset) -> np.ndarray:
-        """Fill the spring table from the engine's lattices (the engine's own values) and copy
-        the node parameters; returns the table [B, N, D, 3] (k, c, l0) for the phase map."""
-        spk, drv, _ = spring_table(lats, self.dirs, self.N, self.eng.L_cell)
+    def load(self, lats, preset) -> None:
+        """Fill the spring list from the engine's lattices (the engine's own values) and copy
+        the node parameters."""
+        ends, spk, drv, count = spring_table(lats, self.S)
         fp = np.float32 if preset.precision == "f32" else np.float64
+        self.ends.from_numpy(ends)
+        self.n_springs.from_numpy(count)
         self.spk.from_numpy(spk.astype(fp))
         self.drv.from_numpy(drv.astype(fp))
         self._copy_params(self.eng.nodep, self.eng.sv_act)
-        return spk
 
     @ti.kernel
     def _copy_params(self, nodep: ti.template(), sv_act: ti.template()):

@@ -89,7 +89,7 @@ class LatticeReverse:
     @ti.func
     def _inject(self, b, g):
         """Adjoint of a trace sample (the weighted mean of the nodes): ax += w_n g."""
-        for i in range(self.N):
+        for i in range(self.eng.n_nodes[b]):
             w = self.eng.weight[b, i]
             if w != 0:
                 self.ax[b, i] = self.ax[b, i] + w * g
@@ -97,8 +97,9 @@ class LatticeReverse:
     @ti.func
     def _nodes_and_springs(self, b, j, sn, cs, dt, g, floor_z):
         """Adjoint of the node updates and spring forces of the step slot j -> j + 1."""
-        for r in range(self.N):
-            i = self.N - 1 - r
+        nb = self.eng.n_nodes[b]
+        for r in range(nb):
+            i = nb - 1 - r
             xi = self.x[j, b, i]
             vi = self.v[j, b, i]
             gxi = self.ax[b, i]
@@ -131,31 +132,31 @@ class LatticeReverse:
         """Adjoint of the self-collision forces of the step slot j -> j + 1 (gf complete)."""
         for c in range(self.eng.n_cand[b]):
             uv = self.eng.cand[b, c]
-            n1, n2 = self.eng.sv_node[b, uv[0]], self.eng.sv_node[b, uv[1]]
+            n1, n2 = self.eng.sv_corner[b, uv[0]], self.eng.sv_corner[b, uv[1]]
             c1 = ti.Vector([0.0, 0.0, 0.0])
             w1 = ti.Vector([0.0, 0.0, 0.0])
             c2 = ti.Vector([0.0, 0.0, 0.0])
             w2 = ti.Vector([0.0, 0.0, 0.0])
-            for k in ti.static(self.eng._corner_offsets):
-                c1 += self.x[j, b, n1 + k]
-                w1 += self.v[j, b, n1 + k]
-                c2 += self.x[j, b, n2 + k]
-                w2 += self.v[j, b, n2 + k]
+            for k in ti.static(range(8)):
+                c1 += self.x[j, b, n1[k]]
+                w1 += self.v[j, b, n1[k]]
+                c2 += self.x[j, b, n2[k]]
+                w2 += self.v[j, b, n2[k]]
             q1, q2 = self.eng.sv_act[b, uv[0]], self.eng.sv_act[b, uv[1]]
             s1 = 1.0 + q1[0] * sn + q1[1] * cs
             s2 = 1.0 + q2[0] * sn + q2[1] * cs
             touch, _ = self.eng._contact_force(c1 / 8, c2 / 8, w1 / 8, w2 / 8, s1, s2)
             if touch:
                 gv = ti.Vector([0.0, 0.0, 0.0])        # d loss / d (force on voxel 2's corners)
-                for k in ti.static(self.eng._corner_offsets):
-                    gv += self.gf[b, n2 + k] - self.gf[b, n1 + k]
+                for k in ti.static(range(8)):
+                    gv += self.gf[b, n2[k]] - self.gf[b, n1[k]]
                 gd, gw, gs = self.eng._contact_force_adjoint(c1 / 8, c2 / 8, w1 / 8, w2 / 8,
                                                              s1, s2, gv)
-                for k in ti.static(self.eng._corner_offsets):
-                    self.ax[b, n1 + k] = self.ax[b, n1 + k] - gd / 8
-                    self.ax[b, n2 + k] = self.ax[b, n2 + k] + gd / 8
-                    self.av[b, n1 + k] = self.av[b, n1 + k] - gw / 8
-                    self.av[b, n2 + k] = self.av[b, n2 + k] + gw / 8
+                for k in ti.static(range(8)):
+                    self.ax[b, n1[k]] = self.ax[b, n1[k]] - gd / 8
+                    self.ax[b, n2[k]] = self.ax[b, n2[k]] + gd / 8
+                    self.av[b, n1[k]] = self.av[b, n1[k]] - gw / 8
+                    self.av[b, n2[k]] = self.av[b, n2[k]] + gw / 8
                 gq = gs * ti.Vector([sn, cs])
                 self.gsv[b, uv[0]] = self.gsv[b, uv[0]] + gq
                 self.gsv[b, uv[1]] = self.gsv[b, uv[1]] + gq

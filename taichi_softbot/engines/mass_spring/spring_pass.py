@@ -1,8 +1,8 @@
 """The spring pass of the lattice step: every spring's force from one state slot, scattered to
 its two nodes (one kernel), and the adjoint of one spring's force.
 
-`spring_pass(ad, a, t)` adds the force of every spring, evaluated from slot a of the state of
-`ad` (a LatticeAD) under drive-table row t, into the force slot f[a]; Taichi's generated
+`spring_pass(ad, a, t)` adds the force of every spring of the spring list, evaluated from slot
+a of the state of `ad` (a LatticeAD) under drive-table row t, into the force slot f[a]; Taichi's generated
 adjoint of it (`spring_pass.grad`) is the reverse step of `GeneratedMassSpringAdjoint`.
 `spring_force_adjoint` is the derivative of one spring's force written out: the reverse
 sweep of `MassSpringAdjoint` (reverse_sweep.py) calls it spring by spring.
@@ -16,24 +16,20 @@ from .engine import rest_length, spring_force
 @ti.kernel
 def spring_pass(ad: ti.template(), a: ti.i32, t: ti.i32):
     """Every spring once, from slot a: its force added into f[a] at its lower node and
-    subtracted at its upper one (node by node, directions in order: the engine's sums)."""
-    N = ti.static(ad.N)
+    subtracted at its upper one (in the lattice's storage order, by lower node then
+    direction: the engine's sums)."""
     ti.loop_config(serialize=ad.serial)
-    for b, i in ti.ndrange(ad.B, N):
-        if ad.status[b] == OK:
+    for b, s in ti.ndrange(ad.B, ad.S):
+        if ad.status[b] == OK and s < ad.n_springs[b]:
             dr = ad.tab[t]
-            for d in ti.static(range(ad.D)):
-                o = ti.static(ad.offs[d])
-                if i + o < N:
-                    kc = ad.spk[b, i, d]
-                    if kc[0] > 0:
-                        ab = ad.drv[b, i, d]
-                        fv = spring_force(ad.x[a, b, i], ad.v[a, b, i],
-                                          ad.x[a, b, i + o], ad.v[a, b, i + o],
-                                          kc[0], kc[1],
-                                          rest_length(kc[2], ab[0], ab[1], dr[0], dr[1]))
-                        ad.f[a, b, i] += fv
-                        ad.f[a, b, i + o] -= fv
+            e = ad.ends[b, s]
+            i, j = e[0], e[1]
+            kc = ad.spk[b, s]
+            ab = ad.drv[b, s]
+            fv = spring_force(ad.x[a, b, i], ad.v[a, b, i], ad.x[a, b, j], ad.v[a, b, j],
+                              kc[0], kc[1], rest_length(kc[2], ab[0], ab[1], dr[0], dr[1]))
+            ad.f[a, b, i] += fv
+            ad.f[a, b, j] -= fv
 
 
 @ti.func
