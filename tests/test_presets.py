@@ -32,6 +32,7 @@ def test_physical_preset_values():
     # per-voxel dashpots
     assert p.material_viscosity > 0 and p.fluid_density > 900 and p.drag_coefficient > 1
     assert p.bond_damping == 0 and p.global_damping == 0 and p.nodes_per_edge == 1
+    assert p.joins == "face"            # voxels join across faces only, as in the continuum
     # at least two full drive cycles after the settle phase
     assert p.duration >= 2 * p.actuation_period and p.settle_time > 0
 

@@ -150,6 +150,7 @@ class MassSpringEngine(SteppedEngine):
         self._spread = pair_loop_spread()
         self.dt = None
         self.n_done = 0
+        self._lats, self._packs = None, 0
 
     # -- set-up ------------------------------------------------------------------------------
     def time_step(self, batch: BatchInput) -> float:
@@ -229,8 +230,8 @@ class MassSpringEngine(SteppedEngine):
         self.weight.from_numpy(weight.astype(fp))
         self.n_nodes.from_numpy(n_nodes)
         self._reset()
-        self._lats = lats
-        self._packs = getattr(self, "_packs", 0) + 1
+        self._lats = lats                 # node layout of each pair (voxel_centres reads it)
+        self._packs += 1
         return lats
 
     def _pack_collisions(self, batch: BatchInput, props, lats):
