@@ -157,7 +157,7 @@ def test_catheter_2_bends_under_its_drive_like_the_face_joined_continuum():
     -1.54 mm in z (n = 1; -1.62 mm at n = 2), joined at every shared vertex by -0.015 mm.
     The physical preset's engine now bends it the face-joined way (measured -1.10 mm; n = 1
     lattice, the rest of the gap being its resolution of one-voxel members), where the corner
-    lattice gave +0.026 mm."""
+    lattice gives +0.026 mm."""
     pytest.importorskip("skfem")
     from taichi_softbot.library import load_set, set_members
     from taichi_softbot.validation.cases import fem_quantities, project_quantities

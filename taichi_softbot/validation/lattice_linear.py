@@ -8,10 +8,10 @@ Spring i-j of stiffness k, dashpot c, rest length l0 (1 + s(t)) and rest directi
 force k (e.(u_j - u_i) - l0 s) e + c e.(v_j - v_i) e on node i, to first order in u. The fluid's
 quadratic form drag has no linear part and is left out (at the 4 Hz drive the response is
 quasi-static: the first mode is ~20-23 Hz, so damping moves the amplitude by well under 1%).
-Measured on the authors' SAMs under random phase field 0 at n = 1: z_amplitude 2.5499,
-4.6757, 6.0188 mm against the engine's 2.5396, 4.6731, 6.0028 mm (+0.06% to +0.41%: the
-engine's large rotation and drag), static sag -0.8537, -0.6260, -0.6374 mm against the
-engine's settled -0.8538, -0.6260, -0.6374 mm.
+Measured on the authors' SAMs under random phase field 0 at n = 1 (face joins): z_amplitude
+2.6360, 4.7624, 3.1274 mm against the engine's 2.6210, 4.7560, 3.1885 mm (-1.9% to +0.6%:
+the engine's large rotation and drag), static sag -0.8538, -0.6273, -0.7137 mm against the
+engine's settled -0.8539, -0.6273, -0.7138 mm.
 """
 from __future__ import annotations
 

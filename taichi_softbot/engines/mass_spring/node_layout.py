@@ -4,8 +4,9 @@ The `mass_spring` engine runs one pair per task with its steps serial inside the
 right layout for a CPU's few threads, a poor one for a GPU, where 450 pairs would be 450
 threads. This engine runs the same physics - the split lattice step `LatticeAD`
 (lattice_step.py: contact_pass, spring_pass, node_pass, which call the engine's own
-`spring_force`, `_node_update` and `_contact_force`) - with one thread per (pair, node) and a
-few kernel launches per step: contacts, springs (each spring once, scattered to its two nodes), node update. The
+`spring_force`, `_node_update` and `_contact_force`) - with one thread per (pair, node) or
+(pair, spring) and a few kernel launches per step: contacts, springs (each spring once, from
+the lattice's spring list, scattered to its two nodes), node update. The
 Simulator picks it for `mass_spring` presets on a non-CPU arch (`MassSpringEngine.gpu_engine`).
 
 On a GPU the scatter is by atomic adds, so the order of a node's force sum, and with it the
