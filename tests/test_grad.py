@@ -130,7 +130,7 @@ def block():
 def test_gradcheck_physical_mass_spring(block, tmp_path, capsys):
     """`gradcheck --preset physical --steps 1000 --json` (the mass_spring engine, its
     Kelvin-Voigt dashpot pass included): the cut drops the 0.1 s settle, so the drive acts over
-    the whole 8.3 ms window (1000 steps of 8.27e-6 s); autodiff within 1e-4
+    the whole 6.4 ms window (1000 steps of 6.36e-6 s); autodiff within 1e-4
     of central differences along random directions and single voxels; the gradient's fitness
     is the Simulator's, bit for bit."""
     from taichi_softbot import grad

@@ -83,10 +83,11 @@ def test_time_step_rule():
     dt = eng.time_step(batch)
     lat = _lattice(np.ones((20, 8, 8)))
     k_max, m_min = lat.k.max(), lat.mass[lat.mass > 0].min()
-    # the physical preset's Kelvin-Voigt dashpots bind: dt_fraction / (tau k_max / m_min)
+    # the physical preset's Kelvin-Voigt dashpots bind: dt_fraction / (KV_RATE tau k_max / m_min)
+    from taichi_softbot.engines.mass_spring.lattice import KV_RATE
     tau = p.material_viscosity / p.youngs_modulus
-    assert dt == pytest.approx(p.dt_fraction / (tau * k_max / m_min), rel=1e-12)
-    assert dt == pytest.approx(8.27206e-6, rel=1e-5)
+    assert dt == pytest.approx(p.dt_fraction / (KV_RATE * tau * k_max / m_min), rel=1e-12)
+    assert dt == pytest.approx(6.36312e-6, rel=1e-5)
     elastic = stable_dt(p.replace(material_viscosity=0.0), [p.youngs_modulus], [p.density])
     assert elastic == pytest.approx(p.dt_fraction / (2 * math.pi * math.sqrt(k_max / m_min)),
                                     rel=1e-12)

@@ -60,17 +60,18 @@ def test_edge_and_corner_contacts_get_their_own_nodes(second, shared, n):
 def test_a_voxel_held_by_an_edge_contact_alone_falls_freely():
     """Gravity on, clamp on voxel (0, 0, 0): face-joined, the voxel touching it along an edge
     falls like a free body (z = -g t (t + dt) / 2, symplectic Euler, no drag); joined at the
-    shared edge it hangs from the clamp. Without the material's dashpots: the preset's time
-    step, set by their explicit limit on a clamped block, is too long for a lone cell (its
-    highest mode is 1.5 times the block's; docs/engine-mass-spring.md)."""
+    shared edge it hangs from the clamp. With the material's dashpots at the preset's time
+    step (~3,100 steps): their explicit limit is set by a lone cell (lattice.KV_RATE), at the
+    old rule's step it blew up within ~200 steps."""
     m = pair((1, 1, 0))
     p = P.replace(settle_time=0.0, duration=0.02, sample_interval=0.005, fluid_density=0.0,
-                  material_viscosity=0.0, free_end=[1, 1, 0])
+                  free_end=[1, 1, 0])
+    assert p.material_viscosity > 0
     free = Simulator(p).run(m, np.zeros(m.shape))
     held = Simulator(p.replace(joins="all")).run(m, np.zeros(m.shape))
     t = free.trace[0, :, 0]
     dz = free.trace[0, :, 3] - 0.005                  # rest centre (1.5, 1.5, 0.5) L
-    np.testing.assert_allclose(dz, -P.gravity * t * (t + free.dt) / 2, rtol=1e-9)
+    np.testing.assert_allclose(dz, -P.gravity * t * (t + free.dt) / 2, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(free.trace[0, :, 1:3], 0.015, rtol=1e-12)
     hz = held.trace[0, :, 3] - 0.005
     assert np.abs(hz).max() < 1e-2 * abs(dz[-1]) and abs(dz[-1]) > 1e-3

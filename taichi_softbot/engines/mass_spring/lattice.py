@@ -287,9 +287,12 @@ def stable_dt(preset, youngs_moduli, densities, body_diagonals: bool = False) ->
 
 
 # Explicit limit of the Kelvin-Voigt dashpots: dt <= dt_fraction / (KV_RATE tau k_max / m_min).
-# Measured on the clamped 20x8x8 block (n = 1, tau = 6.8e-4 s, 3000 steps): stable at
-# 1.125 / (tau k_max / m_min), unstable at 1.35 /; the rule keeps dt_fraction = 0.9 of 1 /.
-KV_RATE = 1.0
+# The lightest, least supported nodes bind: a lone voxel (8 nodes of m / 8, joined to the body
+# by nothing, as face joins leave a piece held only at an edge or a corner; n = 1,
+# tau = 6.8e-4 s, 8000 steps) is stable at 0.765 / (tau k_max / m_min) and unstable at 0.81 /
+# (the clamped 20x8x8 block: stable at 1.125 /, unstable at 1.35 /). KV_RATE 1.3 keeps
+# dt_fraction = 0.9 of the lone voxel's 0.77 /.
+KV_RATE = 1.3
 
 
 def surface_voxels(filled: np.ndarray) -> np.ndarray:
