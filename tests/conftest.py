@@ -41,3 +41,25 @@ def small_file(small, tmp_path_factory):
     path = tmp_path_factory.mktemp("sams") / "small.json"
     write_morphology(small, path)
     return path
+
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """With TEST_TIMES_LOG=FILE, append each test's wall and CPU seconds (this process and its
+    reaped children) as it ends: a profile that survives a killed run and, unlike wall time,
+    hardly depends on the machine's load."""
+    path = os.environ.get("TEST_TIMES_LOG")
+    if not path:
+        yield
+        return
+    import resource
+    import time
+
+    def cpu():
+        a, b = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+        return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+    t0, c0 = time.perf_counter(), cpu()
+    yield
+    with open(path, "a") as f:
+        f.write(f"{time.perf_counter() - t0:.2f} {cpu() - c0:.2f} {item.nodeid}\n")
