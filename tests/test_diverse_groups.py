@@ -81,8 +81,7 @@ def test_nf_beats_nw_under_the_reference_controller(tag):
 @pytest.mark.slow
 def test_physical_separation_stored_and_one_pair_resimulated():
     """Physical costs ~1000 paper evaluations: the stored fitness of all 18 members, and the
-    critical pair (worst NF, best NW) re-simulated under `physical` with the lattice the
-    search ran with, the corner lattice (`joins: all`; docs/morphologies.md)."""
+    critical pair (worst NF, best NW) re-simulated under `physical` as it is."""
     from taichi_softbot import load_preset
     info = _info("physical")
     f_nf = [r["fitness_m"] for r in info["groups"]["nf-physical"]]
@@ -90,6 +89,6 @@ def test_physical_separation_stored_and_one_pair_resimulated():
     assert min(f_nf) > max(f_nw)
     nf, nw = load_set("nf-physical"), load_set("nw-physical")
     i, j = int(np.argmin(f_nf)), int(np.argmax(f_nw))
-    yz = _reference([nf[i], nw[j]], load_preset("physical").replace(joins="all"))
+    yz = _reference([nf[i], nw[j]], load_preset("physical"))
     assert np.allclose(yz, [f_nf[i], f_nw[j]], rtol=1e-9, atol=1e-12)
     assert yz[0] > yz[1]
