@@ -145,7 +145,7 @@ def test_gradcheck_physical_mass_spring(block, tmp_path, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["engine"] == "mass_spring" and out["settle_time"] == 0.0
-    assert out["total_time"] > 0.008
+    assert out["total_time"] > 0.006                       # 1000 steps of 6.36e-6 s
     assert out["max_rel_error"] < 1e-4, out
     assert min(abs(r["finite_difference"]) for r in out["checks"]) > 1e-3 * out["grad_max_abs"]
     p = preset_with_steps(load_preset("physical"), 1000)
