@@ -151,7 +151,7 @@ def transfer(exp, sets: str = DEFAULT_SETS, preset: str | None = None,
                                                                (i + 1) * len(morphs)]))]
         if not quiet:
             print(f"{target}: {len(members)} champions x {len(morphs)} morphologies under "
-                  f"{preset_obj.name}", file=sys.stderr)
+                  f"{presets[pkey].name}", file=sys.stderr)
     rows = {c.run: [r for t in targets[c.run] for r in per_set[(c.run, t)]] for c in champs}
     for c in champs:
         buf = io.StringIO()

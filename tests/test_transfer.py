@@ -39,8 +39,10 @@ def test_decoding_a_champion_on_its_own_group_gives_its_stored_phases(exp):
 
 
 @pytest.mark.slow
-def test_transfer_writes_each_run_and_matches_the_run_on_its_own_group(exp):
-    assert T.main([str(exp), "--sets", "other,authors,nf", "--quiet"]) == 0
+def test_transfer_writes_each_run_and_matches_the_run_on_its_own_group(exp, capsys):
+    assert T.main([str(exp), "--sets", "other,authors,nf"]) == 0
+    err = capsys.readouterr().err
+    assert "authors: 2 champions x 3 morphologies under paper" in err, err
     neat = _read(exp / "runs" / "neat-nf" / "transfer.csv")
     sga = _read(exp / "runs" / "sga-nw" / "transfer.csv")
     assert list(neat[0]) == ["run", "set", "morphology", "fitness"]
