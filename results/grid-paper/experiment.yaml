@@ -1,0 +1,28 @@
+name: grid-paper
+task: catheter-bend
+preset: paper
+preset_overrides: {}
+algorithms:
+- neat
+- hyperneat
+- sga
+dictionaries:
+- fd
+- rd
+groups:
+- nf-paper
+- nw-paper
+seeds:
+- 0
+- 1
+generations: 50
+budget_steps: null
+pop_size: 50
+metric: null
+algorithm: {}
+out: null
+lockstep: true
+executor: local
+executor_options:
+  max_pairs: 2250
+arch: cpu
