@@ -16,34 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..engines.mass_spring.joins import block_components
 from ..errors import SoftbotError
 from ..morphology import Morphology
 
 JOINS = ("face", "all")
 _POS = np.array(list(itertools.product((0, 1), repeat=3)))     # 2x2x2 block positions, bit order
-
-
-def _block_components() -> np.ndarray:
-    """[256, 8] for each occupancy pattern of a 2x2x2 block of voxels around a vertex (bit q of
-    the pattern: position _POS[q] filled), the smallest position of the face-connected
-    component each position belongs to: the vertex copy that position uses."""
-    rep = np.zeros((256, 8), dtype=np.int64)
-    for pat in range(256):
-        parent = list(range(8))
-
-        def find(a):
-            while parent[a] != a:
-                a = parent[a]
-            return a
-        for a, b in itertools.combinations(range(8), 2):
-            if (pat >> a) & 1 and (pat >> b) & 1 and np.abs(_POS[a] - _POS[b]).sum() == 1:
-                ra, rb = find(a), find(b)
-                parent[max(ra, rb)] = min(ra, rb)
-        rep[pat] = [find(q) for q in range(8)]
-    return rep
-
-
-_REP = _block_components()
+_REP = block_components()     # the lattice's own rule (engines/mass_spring/joins.py)
 
 
 @dataclass

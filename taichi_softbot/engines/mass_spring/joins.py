@@ -33,12 +33,11 @@ JOINS = ("face", "all")
 _POS = np.array(list(itertools.product((0, 1), repeat=3)))
 
 
-def _block_copies() -> tuple[np.ndarray, np.ndarray]:
-    """For each occupancy pattern of the block (bit q: position q filled): [256, 8] the copy
-    (0, 1, ...) each position uses, components numbered in the order of their smallest
-    position, and [256] the number of components (0 for an empty block)."""
-    copy = np.zeros((256, 8), dtype=np.int64)
-    count = np.zeros(256, dtype=np.int64)
+def block_components() -> np.ndarray:
+    """[256, 8] for each occupancy pattern of a 2x2x2 block of voxels around a lattice point
+    (bit q: position _POS[q] filled), the smallest position of the face-connected component
+    each position belongs to (shared with the FE reference's mesh, validation/mesh.py)."""
+    rep = np.zeros((256, 8), dtype=np.int64)
     for pat in range(256):
         parent = list(range(8))
 
@@ -52,9 +51,21 @@ def _block_copies() -> tuple[np.ndarray, np.ndarray]:
             if (pat >> a) & 1 and (pat >> b) & 1 and np.abs(_POS[a] - _POS[b]).sum() == 1:
                 ra, rb = find(a), find(b)
                 parent[max(ra, rb)] = min(ra, rb)
-        roots = sorted({find(q) for q in range(8) if (pat >> q) & 1})
+        rep[pat] = [find(q) for q in range(8)]
+    return rep
+
+
+def _block_copies() -> tuple[np.ndarray, np.ndarray]:
+    """For each occupancy pattern of the block: [256, 8] the copy (0, 1, ...) each position
+    uses, components numbered in the order of their smallest position, and [256] the number
+    of components (0 for an empty block)."""
+    rep = block_components()
+    copy = np.zeros((256, 8), dtype=np.int64)
+    count = np.zeros(256, dtype=np.int64)
+    for pat in range(256):
+        roots = sorted({int(rep[pat, q]) for q in range(8) if (pat >> q) & 1})
         rank = {r: c for c, r in enumerate(roots)}
-        copy[pat] = [rank.get(find(q), 0) for q in range(8)]
+        copy[pat] = [rank.get(int(rep[pat, q]), 0) for q in range(8)]
         count[pat] = len(roots)
     return copy, count
 
