@@ -191,6 +191,7 @@ class Experiment:
         grid; returns how many were adopted. A run is taken only when its config is the one
         this grid makes for the cell and its history holds all generations; it keeps no
         optimiser state, so it cannot run further (a larger `generations` is refused)."""
+        import json
         import shutil
 
         from .config import resolve_config
@@ -211,8 +212,15 @@ class Experiment:
                 history = RunStore(src).read_history()
             except (SoftbotError, OSError) as exc:
                 raise ConfigError(f"--adopt {src}: {one_line(exc)}") from None
+            try:
+                champ = json.loads((src / "champion.json").read_text())
+            except (OSError, ValueError) as exc:
+                raise ConfigError(f"--adopt {src}/champion.json: unreadable "
+                                  f"({type(exc).__name__})") from None
             if not isinstance(theirs, dict):
                 raise ConfigError(f"--adopt {src}/config.yaml: not a run config")
+            if not isinstance(champ, dict) or not isinstance(champ.get("genome"), dict):
+                raise ConfigError(f"--adopt {src}/champion.json: no champion genome")
             ours = resolve_config(run_config(self.cfg, cell, None)).to_dict()
             if _grid_keys(theirs) != _grid_keys(ours):
                 raise ConfigError(f"--adopt {src}: made by another grid (its config differs "
@@ -225,8 +233,12 @@ class Experiment:
             for name in RUN_FILES + ("champion.json",):
                 if (src / name).is_file():
                     shutil.copyfile(src / name, dst / name)
-            last = history[-1].get("sim_steps")
-            steps = int(float(last)) if last not in (None, "", "nan") else None
+            try:
+                last = history[-1].get("sim_steps")
+                steps = int(float(last)) if last not in (None, "", "nan") else None
+            except ValueError:
+                raise ConfigError(f"--adopt {src}/history.csv: sim_steps {last!r} is not a "
+                                  f"count") from None
             RunStore(dst).write_checkpoint({"generation": self.cfg.generations,
                                             "sim_steps": steps, "adopted_from": str(src)})
             taken += 1

@@ -104,6 +104,12 @@ def test_adopted_runs_complete_a_grid_as_if_run_here(tmp_path):
     code = run_main(["--resume", str(again.run_dir(again.cells[0])), "--generations", "3",
                      "--quiet"])
     assert code == 2
+    # a damaged champion in an export is refused in one line, before anything is copied
+    bad = tmp_path / "bad-export"
+    shutil.copytree(tmp_path / "export", bad)
+    (bad / "runs" / "neat-fd-authors-s00" / "champion.json").write_text("{not json")
+    with pytest.raises(Exception, match="champion.json"):
+        Experiment(cfg, tmp_path / "third").adopt(bad)
     # an export of another grid is refused, naming the run
     other = Experiment(_cfg(tmp_path, algorithms=["neat"], dictionaries=["fd"], seeds=[0, 1],
                             pop_size=6), tmp_path / "other")

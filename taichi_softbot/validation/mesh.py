@@ -16,11 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..engines.mass_spring.joins import block_components
+from ..engines.mass_spring.joins import JOINS, block_components
 from ..errors import SoftbotError
 from ..morphology import Morphology
 
-JOINS = ("face", "all")
 _POS = np.array(list(itertools.product((0, 1), repeat=3)))     # 2x2x2 block positions, bit order
 _REP = block_components()     # the lattice's own rule (engines/mass_spring/joins.py)
 
