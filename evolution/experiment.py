@@ -200,7 +200,7 @@ class Experiment:
         export = Path(export)
         if not (export / "runs").is_dir():
             raise ConfigError(f"--adopt {export}: not an export (no runs/ folder)")
-        taken = 0
+        plan = []                      # every run checked before any is copied
         for cell in self.cells:
             src, dst = export / "runs" / cell.run_id, self.run_dir(cell)
             if not (src / "champion.json").is_file() or self.finished(cell):
@@ -227,22 +227,23 @@ class Experiment:
                                   f"from this grid's for {cell.run_id})")
             if len(history) != self.cfg.generations:
                 continue                       # partial in the export: run it here afresh
-            if dst.exists():
-                shutil.rmtree(dst)
-            dst.mkdir(parents=True)
-            for name in RUN_FILES + ("champion.json",):
-                if (src / name).is_file():
-                    shutil.copyfile(src / name, dst / name)
             try:
                 last = history[-1].get("sim_steps")
                 steps = int(float(last)) if last not in (None, "", "nan") else None
             except ValueError:
                 raise ConfigError(f"--adopt {src}/history.csv: sim_steps {last!r} is not a "
                                   f"count") from None
+            plan.append((src, dst, steps))
+        for src, dst, steps in plan:
+            if dst.exists():
+                shutil.rmtree(dst)
+            dst.mkdir(parents=True)
+            for name in RUN_FILES + ("champion.json",):
+                if (src / name).is_file():
+                    shutil.copyfile(src / name, dst / name)
             RunStore(dst).write_checkpoint({"generation": self.cfg.generations,
                                             "sim_steps": steps, "adopted_from": str(src)})
-            taken += 1
-        return taken
+        return len(plan)
 
     def check(self) -> None:
         """Resolve one run config per (algo, dict, group) so bad names fail before any work."""

@@ -47,8 +47,9 @@ def small_file(small, tmp_path_factory):
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """With TEST_TIMES_LOG=FILE, append each test's wall and CPU seconds (this process and its
-    reaped children) as it ends: a profile that survives a killed run and, unlike wall time,
-    hardly depends on the machine's load."""
+    reaped children) and the seconds Taichi spent compiling kernels in this process, as it
+    ends: a profile that survives a killed run and, unlike wall time, hardly depends on the
+    machine's load."""
     path = os.environ.get("TEST_TIMES_LOG")
     if not path:
         yield
@@ -59,7 +60,17 @@ def pytest_runtest_protocol(item, nextitem):
     def cpu():
         a, b = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
         return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
-    t0, c0 = time.perf_counter(), cpu()
+    def compiling():
+        # Taichi's total compile time of the current runtime (0 before the first ti.init)
+        try:
+            import taichi as ti
+            prog = ti.lang.impl.get_runtime().prog
+            return (id(prog), prog.get_total_compilation_time() if prog else 0.0)
+        except Exception:
+            return (None, 0.0)
+    t0, c0, k0 = time.perf_counter(), cpu(), compiling()
     yield
+    k1 = compiling()
+    comp = k1[1] - (k0[1] if k0[0] == k1[0] else 0.0)
     with open(path, "a") as f:
-        f.write(f"{time.perf_counter() - t0:.2f} {cpu() - c0:.2f} {item.nodeid}\n")
+        f.write(f"{time.perf_counter() - t0:.2f} {cpu() - c0:.2f} {comp:.2f} {item.nodeid}\n")

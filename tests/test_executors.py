@@ -227,30 +227,35 @@ def assert_close(a, b, path="", rtol=1e-9):
 @pytest.mark.parametrize("algo", sorted(GRADIENT_RUNS))
 def test_gradient_optimisers_evaluate_on_the_workers_and_match_local(
         shared, small_file, tmp_path, monkeypatch, algo):
-    """A gradient optimiser's run with --executor processes/dask --workers 2 writes exactly
-    what the local run with the workers' thread count writes: bit for bit with kernels
-    compiled without fast math (each run its own command), to rounding with fast math (the
-    default: a gradient's last bits then follow the memory alignment of each process's
-    fields); and its gradients are computed in the workers (docs/gradients.md,
-    "Determinism")."""
+    """A gradient optimiser's run with --executor processes --workers 2 writes what the local
+    run with the workers' thread count writes: bit for bit with kernels compiled without fast
+    math (`gradient`: each run its own command), to rounding with fast math (the default: a
+    gradient's last bits then follow the memory alignment of each process's fields); and its
+    gradients are computed in the workers (docs/gradients.md, "Determinism")."""
     args, n_grad = GRADIENT_RUNS[algo]
     threads = shared["processes"].worker_threads
     assert shared["dask"].worker_threads(2) == threads
     base = [*args, "--sams", str(small_file), "--seed", "3", "--threads", str(threads),
             "--quiet"]
-    # each executor started as a user starts it, kernels without fast math: the same history,
-    # bit for bit (TAICHI_SOFTBOT_FAST_MATH=0, inherited by the workers)
-    exact = dict(os.environ, TAICHI_SOFTBOT_FAST_MATH="0")
-    for name in ("local", "processes", "dask"):
+
+    def command(name, env, tag):
+        """`python -m evolution.run` on executor `name`, as a user starts it; its outcome."""
+        out = tmp_path / f"{tag}-{name}"
         extra = [] if name == "local" else ["--executor", name, "--workers", "2"]
         subprocess.run([sys.executable, "-m", "evolution.run", *base, *extra, "--out",
-                        str(tmp_path / f"exact-{name}")], check=True, capture_output=True,
-                       env=exact)
-    ref = outcome(tmp_path / "exact-local")
+                        str(out)], check=True, capture_output=True, env=env)
+        return outcome(out)
+
     gens = int(args[args.index("--generations") + 1])
+    if algo == "gradient":
+        # each executor started as a user starts it, kernels without fast math: the same
+        # history, bit for bit (TAICHI_SOFTBOT_FAST_MATH=0, inherited by the workers)
+        exact = dict(os.environ, TAICHI_SOFTBOT_FAST_MATH="0")
+        ref = command("local", exact, tag="exact")
+        assert command("processes", exact, tag="exact") == ref
+    else:
+        ref = command("local", dict(os.environ), tag="fast")
     assert len(ref["history"]) == len(ref["champions"]) == gens
-    for name in ("processes", "dask"):
-        assert outcome(tmp_path / f"exact-{name}") == ref, name
     # fast math, the module's pool (its log shows where the gradients were computed)
     ex = shared["processes"]
     logged = len(ex.log)

@@ -6,6 +6,7 @@ import yaml
 
 from evolution.experiment import Experiment, grid, load_experiment_config
 from evolution.run import main as run_main
+from taichi_softbot.errors import ConfigError
 
 
 def _cfg(tmp_path, **kw):
@@ -105,11 +106,15 @@ def test_adopted_runs_complete_a_grid_as_if_run_here(tmp_path):
                      "--quiet"])
     assert code == 2
     # a damaged champion in an export is refused in one line, before anything is copied
+    # (the second of its two runs damaged: the first is not taken either)
     bad = tmp_path / "bad-export"
-    shutil.copytree(tmp_path / "export", bad)
-    (bad / "runs" / "neat-fd-authors-s00" / "champion.json").write_text("{not json")
-    with pytest.raises(Exception, match="champion.json"):
-        Experiment(cfg, tmp_path / "third").adopt(bad)
+    export(whole.path, bad)
+    (bad / "runs" / "neat-fd-authors-s01" / "champion.json").write_text("{not json")
+    third = Experiment(cfg, tmp_path / "third")
+    with pytest.raises(ConfigError, match="s01/champion.json: unreadable") as err:
+        third.adopt(bad)
+    assert "\n" not in str(err.value)
+    assert not any((third.run_dir(c) / "champion.json").exists() for c in third.cells)
     # an export of another grid is refused, naming the run
     other = Experiment(_cfg(tmp_path, algorithms=["neat"], dictionaries=["fd"], seeds=[0, 1],
                             pop_size=6), tmp_path / "other")

@@ -98,6 +98,25 @@ def test_bit_identical_reruns_and_batch_independence(authors, catheter_2, rng):
     assert np.array_equal(alone.trace[0], same.trace[0])
 
 
+def test_simulators_of_one_preset_share_one_engine_and_leave_each_other_no_state(authors, rng):
+    """Engines are shared per (preset, batch size, canvas) by the Simulators of a process: a
+    second Simulator reuses the first one's fields and kernels, runs through either leave
+    nothing behind for the other, and another preset or batch size gets its own engine."""
+    p = load_preset("paper")
+    a, b = Simulator(p), Simulator(load_preset("paper"))
+    canvas = authors[0].shape
+    ea = a.engine_for(3, canvas)
+    assert b.engine_for(3, canvas) is ea
+    assert a.engine_for(2, canvas) is not ea
+    assert Simulator(p.replace(bond_damping=2 * p.bond_damping)).engine_for(3, canvas) is not ea
+    ph1, ph2 = rng.uniform(-1, 1, (2, 3, 20, 8, 8))
+    first = a.run(authors, ph1)
+    other = b.run(authors, ph2)
+    again = a.run(authors, ph1)
+    assert np.array_equal(first.trace, again.trace)
+    assert not np.array_equal(first.trace, other.trace)
+
+
 # ---- physics checks ----------------------------------------------------------------------------
 def test_fixed_slab_does_not_move(authors):
     s = sim("paper")

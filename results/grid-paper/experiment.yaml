@@ -15,6 +15,8 @@ groups:
 seeds:
 - 0
 - 1
+- 2
+- 3
 generations: 50
 budget_steps: null
 pop_size: 50
