@@ -11,6 +11,13 @@ ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
 
 _state: dict = {"key": None, "generation": 0}
 
+# Taichi's control-flow-graph passes (store forwarding, dead-store elimination across a
+# kernel's blocks) are left off on the CPU: they take half the compile time of the reverse-mode
+# beam kernel (voxel_body `_bonds.grad`, 21 s -> 11 s) and change neither a forward result's
+# bits nor its speed there (benchmarks/bench_compile.py, docs/performance.md). GPU backends
+# keep Taichi's default.
+CPU_CFG_OPTIMIZATION = False
+
 
 def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) -> int:
     """Start (or restart, if the settings changed) Taichi; returns a generation number that
@@ -30,8 +37,10 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) 
         return _state["generation"]
     kwargs = dict(arch=getattr(ti, arch), default_fp=getattr(ti, precision),
                   default_ip=ti.i32, offline_cache=True, fast_math=fast)
-    if threads and arch == "cpu":
-        kwargs["cpu_max_num_threads"] = threads
+    if arch == "cpu":
+        kwargs["cfg_optimization"] = CPU_CFG_OPTIMIZATION
+        if threads:
+            kwargs["cpu_max_num_threads"] = threads
     if _state["key"] is not None:
         ti.reset()
     with contextlib.redirect_stdout(sys.stderr):  # ti.init prints "Starting on arch" to stdout
