@@ -1,14 +1,16 @@
 """What a new engine costs before its first step: kernel compilation, the offline cache and the
 engines shared by the Simulators of a process.
 
-    python benchmarks/bench_compile.py [--preset paper] [--batch 2] [--json]
+    python benchmarks/bench_compile.py [--preset paper] [--batch 2] [--cfg-optimization] [--json]
 
 Times the first call of a Simulator (a new engine: its kernels compiled, or loaded from Taichi's
 offline cache when an earlier process compiled them), a second Simulator of the same preset and
 batch shape (the process's shared engine: nothing compiled), and a Simulator of the preset with
 one number changed (its constants are compiled into the kernels: a new engine). Run it twice
 to see the offline cache; TI_OFFLINE_CACHE_FILE_PATH=DIR points the cache at a fresh folder
-for a cold start. Prints one JSON object with --json.
+for a cold start. Then the first gradient of the same batch (its adjoint engine: the
+reverse-mode kernels compiled). --cfg-optimization turns Taichi's control-flow-graph passes back
+on (off on the CPU by default, backend.CPU_CFG_OPTIMIZATION). Prints one JSON object with --json.
 """
 from __future__ import annotations
 
@@ -20,10 +22,11 @@ import time
 import numpy as np
 
 
-def measure(preset: str = "paper", batch: int = 2) -> dict:
+def measure(preset: str = "paper", batch: int = 2, cfg_optimization: bool = False) -> dict:
     import taichi as ti
 
-    from taichi_softbot import Simulator, backend
+    from taichi_softbot import Simulator, backend, grad
+    backend.CPU_CFG_OPTIMIZATION = bool(cfg_optimization)
     from taichi_softbot.morphology import Morphology
     from taichi_softbot.preset import load_preset
 
@@ -33,7 +36,8 @@ def measure(preset: str = "paper", batch: int = 2) -> dict:
     m = Morphology(np.where(r.random((6, 3, 3)) < 0.5, 3, 1).astype(np.uint8), name="6x3x3")
     p = load_preset(preset)
     phases = np.zeros((batch,) + m.shape)
-    out = {"preset": preset, "batch": batch, "morphology": m.name}
+    out = {"preset": preset, "batch": batch, "morphology": m.name,
+           "cfg_optimization": bool(cfg_optimization)}
     # the third case: the first nonzero of these numbers changed by one part in 1e9 (the same
     # physics, other constants)
     name = next(k for k in ("youngs_modulus", "bond_damping", "voxel_size")
@@ -46,6 +50,10 @@ def measure(preset: str = "paper", batch: int = 2) -> dict:
         Simulator(q).run([m] * batch, phases)
         out[label] = {"wall_s": round(time.perf_counter() - t0, 3),
                       "compile_s": round(prog.get_total_compilation_time() - c0, 3)}
+    c0, t0 = prog.get_total_compilation_time(), time.perf_counter()
+    grad.value_and_grad(p, [m] * batch, phases)
+    out["first_gradient"] = {"wall_s": round(time.perf_counter() - t0, 3),
+                             "compile_s": round(prog.get_total_compilation_time() - c0, 3)}
     return out
 
 
@@ -53,6 +61,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--batch", type=int, default=2)
+    ap.add_argument("--cfg-optimization", action="store_true",
+                    help="Taichi's control-flow-graph passes on (off on the CPU by default)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     if args.batch < 1:
@@ -60,7 +70,7 @@ def main(argv=None) -> int:
         return 2
     from taichi_softbot.errors import SoftbotError
     try:
-        res = measure(args.preset, args.batch)
+        res = measure(args.preset, args.batch, args.cfg_optimization)
     except SoftbotError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ forward-mode directional derivative: engines.JVPS. Metric adjoints: metrics.METR
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from typing import Sequence
 
 import numpy as np
@@ -43,7 +44,8 @@ def metric_and_grad(metric: str, trace: np.ndarray, ok: np.ndarray):
 
 
 # ---- the API ---------------------------------------------------------------------------------
-_CACHE: dict = {}
+RUNNERS = 8          # adjoint runners kept per process (each holds its K + 1 state slots)
+_CACHE: OrderedDict = OrderedDict()
 _SIMS: dict = {}
 
 
@@ -72,10 +74,13 @@ def _runner(preset: Preset, sim: Simulator, batch, segment, forward_mode: bool =
     steps, _ = sample_times(eng_dt, preset.total_time, preset.sample_interval,
                             start=preset.settle_time)
     key = (gen, repr(preset), batch.batch_size, tuple(batch.canvas), steps, segment, cls)
-    if key not in _CACHE:
-        _CACHE.clear() if len(_CACHE) > 8 else None
-        args = () if forward_mode else (segment,)
-        _CACHE[key] = cls(preset, batch.batch_size, batch.canvas, steps, *args)
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
+    while len(_CACHE) >= RUNNERS:
+        _CACHE.popitem(last=False)             # the least recently used runner and its fields
+    args = () if forward_mode else (segment,)
+    _CACHE[key] = cls(preset, batch.batch_size, batch.canvas, steps, *args)
     return _CACHE[key]
 
 

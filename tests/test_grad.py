@@ -59,24 +59,38 @@ def hollow():
     return Morphology(mat, name="hollow-6x4x4")
 
 
+# touching cubes need a large drive to touch in 22 steps: both contact modes are checked at
+# this amplitude, so that they share one contact-free reference gradient
+CONTACT_AMPLITUDE = 0.45
+
+
+@pytest.fixture(scope="module")
+def hollow_no_contacts(hollow):
+    """(paper preset at CONTACT_AMPLITUDE, phases, its gradient with self-collision off)."""
+    import dataclasses
+
+    from taichi_softbot import grad
+    from taichi_softbot.preset import load_preset
+    p = dataclasses.replace(load_preset("paper"), actuation_amplitude=CONTACT_AMPLITUDE)
+    ph = np.random.default_rng(2).random((1,) + hollow.shape)
+    _, g_off = grad.value_and_grad(dataclasses.replace(p, self_collision="off"), hollow, ph)
+    return p, ph, g_off
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["envelope", "contact"])
-def test_contact_adjoint_matches_taichis_generated_one(hollow, mode, monkeypatch):
+def test_contact_adjoint_matches_taichis_generated_one(hollow, hollow_no_contacts, mode,
+                                                        monkeypatch):
     """voxel_body's hand-written contact adjoint (each voxel gathers from its partner list)
-    gives Taichi's generated adjoint of the contact kernel to rounding, in both contact modes
-    (touching cubes need a large drive to touch in 22 steps), where the contacts change the
-    gradient."""
+    gives Taichi's generated adjoint of the contact kernel to rounding, in both contact modes,
+    where the contacts change the gradient."""
     import dataclasses
 
     from taichi_softbot import grad
     from taichi_softbot.engines.voxel_body.engine import VoxelBodyEngine
-    from taichi_softbot.preset import load_preset
-    p = load_preset("paper")
-    p = dataclasses.replace(p, self_collision=mode, actuation_amplitude=(
-        0.45 if mode == "contact" else p.actuation_amplitude))
-    ph = np.random.default_rng(2).random((1,) + hollow.shape)
+    base, ph, g_off = hollow_no_contacts
+    p = dataclasses.replace(base, self_collision=mode)
     fit, g = grad.value_and_grad(p, hollow, ph)
-    _, g_off = grad.value_and_grad(dataclasses.replace(p, self_collision="off"), hollow, ph)
     scale = np.abs(g).max()
     assert np.abs(g - g_off).max() > 1e-3 * scale          # the contacts matter here
     monkeypatch.setattr(VoxelBodyEngine, "generated_contact_adjoint", True)

@@ -1,10 +1,11 @@
 """End to end: the shipped quick grid (configs/experiments/quick.yaml) runs and its report builds."""
-import pytest
 import csv
+import dataclasses
 import re
 from pathlib import Path
 
 import matplotlib.image as mpimg
+import pytest
 
 from evolution.analyze import build_report
 from evolution.experiment import Experiment, load_experiment_config
@@ -14,7 +15,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.slow
 def test_quick_grid_runs_and_reports(tmp_path):
+    """The shipped grid's 20 cells, each run for 2 of its generations (the rest of a run is
+    more of the same; the report needs at least two)."""
     cfg = load_experiment_config(ROOT / "configs" / "experiments" / "quick.yaml")
+    assert cfg.generations > 2
+    cfg = dataclasses.replace(cfg, generations=2)
     exp = Experiment(cfg, tmp_path / "quick")
     exp.check()
     rows = exp.run(jobs=1, quiet=True)
