@@ -13,10 +13,10 @@ _state: dict = {"key": None, "generation": 0}
 
 # Taichi's control-flow-graph passes (store forwarding, dead-store elimination across a
 # kernel's blocks) are left off on the CPU: they take half the compile time of the reverse-mode
-# beam kernel (voxel_body `_bonds.grad`, 21 s -> 11 s) and change neither a forward result's
-# bits nor its speed there (benchmarks/bench_compile.py, docs/performance.md). GPU backends
-# keep Taichi's default.
-CPU_CFG_OPTIMIZATION = False
+# beam kernel (voxel_body `_bonds.grad`) and change neither a forward result's bits nor its
+# speed there (docs/performance.md, "Kernel compilation"). TAICHI_SOFTBOT_CFG_OPTIMIZATION=1
+# turns them on; GPU backends keep Taichi's default.
+CPU_CFG_OPTIMIZATION = None     # None: from the environment variable (default off)
 
 
 def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) -> int:
@@ -32,13 +32,14 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) 
     if threads is not None and not 1 <= int(threads) <= 1024:
         raise SimulationError(f"threads must be between 1 and 1024, got {threads}")
     fast = fast_math()
-    key = (arch, precision, threads, fast)
+    cfg_opt = cpu_cfg_optimization()
+    key = (arch, precision, threads, fast, cfg_opt)
     if _state["key"] == key:
         return _state["generation"]
     kwargs = dict(arch=getattr(ti, arch), default_fp=getattr(ti, precision),
                   default_ip=ti.i32, offline_cache=True, fast_math=fast)
     if arch == "cpu":
-        kwargs["cfg_optimization"] = CPU_CFG_OPTIMIZATION
+        kwargs["cfg_optimization"] = cfg_opt
         if threads:
             kwargs["cpu_max_num_threads"] = threads
     if _state["key"] is not None:
@@ -60,6 +61,17 @@ def fast_math() -> bool:
     raw = os.environ.get("TAICHI_SOFTBOT_FAST_MATH", "1").strip().lower()
     if raw not in ("0", "1", "true", "false", "yes", "no", "on", "off"):
         raise SimulationError(f"TAICHI_SOFTBOT_FAST_MATH must be 0 or 1, got {raw!r}")
+    return raw in ("1", "true", "yes", "on")
+
+
+def cpu_cfg_optimization() -> bool:
+    """Whether CPU kernels get Taichi's control-flow-graph passes (off unless
+    TAICHI_SOFTBOT_CFG_OPTIMIZATION=1, or CPU_CFG_OPTIMIZATION set by a script)."""
+    if CPU_CFG_OPTIMIZATION is not None:
+        return bool(CPU_CFG_OPTIMIZATION)
+    raw = os.environ.get("TAICHI_SOFTBOT_CFG_OPTIMIZATION", "0").strip().lower()
+    if raw not in ("0", "1", "true", "false", "yes", "no", "on", "off"):
+        raise SimulationError(f"TAICHI_SOFTBOT_CFG_OPTIMIZATION must be 0 or 1, got {raw!r}")
     return raw in ("1", "true", "yes", "on")
 
 

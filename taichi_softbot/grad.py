@@ -44,7 +44,7 @@ def metric_and_grad(metric: str, trace: np.ndarray, ok: np.ndarray):
 
 
 # ---- the API ---------------------------------------------------------------------------------
-RUNNERS = 8          # adjoint runners kept per process (each holds its K + 1 state slots)
+RUNNERS = 16         # adjoint runners kept per process (each holds its K + 1 state slots)
 _CACHE: OrderedDict = OrderedDict()
 _SIMS: dict = {}
 

@@ -44,6 +44,22 @@ def small_file(small, tmp_path_factory):
 
 
 
+# Each test file runs on one xdist worker (`--dist loadgroup`, pyproject.toml), so that its
+# kernels compile once in that process. These files build the same voxel_body gradient
+# engines (paper preset, the 6x3x3 `small` body, batches of 1 and 2, whole-run and 5-step
+# segments): one worker runs them all, and each adjoint engine compiles once.
+SHARED_WORKER = {"test_budget.py", "test_determinism.py", "test_grad.py", "test_run.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    for item in items:
+        name = item.path.name
+        item.add_marker(pytest.mark.xdist_group("voxel-body-gradients" if name in SHARED_WORKER
+                                                else name))
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     """With TEST_TIMES_LOG=FILE, append each test's wall and CPU seconds (this process and its
