@@ -5,6 +5,9 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the suite is compile-bound: reverse sweeps' kernels without Taichi's CFG passes compile in
+# half the time (taichi_softbot/backend.py); inherited by the processes the tests start
+os.environ.setdefault("TAICHI_SOFTBOT_REVERSE_CFG_OPTIMIZATION", "0")
 
 
 @pytest.fixture(scope="session")
@@ -49,15 +52,27 @@ def small_file(small, tmp_path_factory):
 # engines (paper preset, the 6x3x3 `small` body, batches of 1 and 2, whole-run and 5-step
 # segments): one worker runs them all, and each adjoint engine compiles once.
 SHARED_WORKER = {"test_budget.py", "test_determinism.py", "test_grad.py", "test_run.py"}
+# the groups that take longest (TEST_TIMES_LOG, docs/testing.md), longest first: they start
+# first and the short files fill the end, so that neither worker waits for the other
+LONGEST_FIRST = ["voxel-body-gradients", "test_executors.py", "test_mpm.py",
+                 "test_mass_spring.py", "test_lockstep.py", "test_quick_grid.py",
+                 "test_voxel_body.py", "test_mass_spring_adjoint.py", "test_mass_spring_joins.py",
+                 "test_materials.py", "test_diverse_groups.py", "test_experiment.py",
+                 "test_show.py", "test_gpu_check_script.py"]
+
+
+def _group(item) -> str:
+    name = item.path.name
+    return "voxel-body-gradients" if name in SHARED_WORKER else name
 
 
 def pytest_collection_modifyitems(config, items):
     if not config.pluginmanager.hasplugin("xdist"):
         return
+    rank = {g: i for i, g in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(_group(item), len(rank)))     # stable: file order kept
     for item in items:
-        name = item.path.name
-        item.add_marker(pytest.mark.xdist_group("voxel-body-gradients" if name in SHARED_WORKER
-                                                else name))
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
 
 
 @pytest.hookimpl(hookwrapper=True)
