@@ -12,43 +12,17 @@ ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
 _state: dict = {"key": None, "generation": 0}
 
 # Taichi's control-flow-graph passes (store forwarding, dead-store elimination across a
-# kernel's blocks) make a reverse sweep about 1.5x faster on a 20x8x8 body and double the
-# compile time of its beam kernel (voxel_body `_bonds.grad`, the bulk of a gradient's compile
-# time). They stay on by default; TAICHI_SOFTBOT_REVERSE_CFG_OPTIMIZATION=0 compiles the
-# kernels of reverse sweeps without them on the CPU, for compile-bound work such as the test
-# suite (tests/conftest.py). Forward kernels always keep Taichi's defaults, so forward results
-# are the same bits either way. docs/performance.md, "Kernel compilation".
-REVERSE_CFG_OPTIMIZATION = None     # None: from the environment variable (default on)
-
-
-def reverse_cfg_optimization() -> bool:
-    """Whether the kernels of reverse sweeps get Taichi's CFG passes (see above)."""
-    if REVERSE_CFG_OPTIMIZATION is not None:
-        return bool(REVERSE_CFG_OPTIMIZATION)
-    raw = os.environ.get("TAICHI_SOFTBOT_REVERSE_CFG_OPTIMIZATION", "1").strip().lower()
+# kernel's blocks) take about half the compile time of a gradient (voxel_body's reverse-mode
+# beam kernel `_bonds.grad`) and make a reverse sweep about 1.5x faster on a 20x8x8 body. They
+# stay on by default. TAICHI_SOFTBOT_CFG_OPTIMIZATION=0 compiles every CPU kernel without them,
+# for work that compiles more than it runs, such as the test suite (tests/conftest.py); results
+# then differ from the default's by rounding. docs/performance.md, "Kernel compilation".
+def cfg_optimization() -> bool:
+    """Whether CPU kernels get Taichi's CFG passes (TAICHI_SOFTBOT_CFG_OPTIMIZATION, default 1)."""
+    raw = os.environ.get("TAICHI_SOFTBOT_CFG_OPTIMIZATION", "1").strip().lower()
     if raw not in ("0", "1", "true", "false", "yes", "no", "on", "off"):
-        raise SimulationError("TAICHI_SOFTBOT_REVERSE_CFG_OPTIMIZATION must be 0 or 1, "
-                              f"got {raw!r}")
+        raise SimulationError(f"TAICHI_SOFTBOT_CFG_OPTIMIZATION must be 0 or 1, got {raw!r}")
     return raw in ("1", "true", "yes", "on")
-
-
-@contextlib.contextmanager
-def reverse_mode_kernels():
-    """Kernels first called inside compile with reverse_cfg_optimization() as Taichi's
-    `cfg_optimization` (CPU only; the setting is restored on leaving, also on an error)."""
-    import taichi as ti
-
-    want = reverse_cfg_optimization()
-    if _state["key"] is None or _state["key"][0] != "cpu":
-        yield
-        return
-    cfg = ti.lang.impl.current_cfg()
-    old = cfg.cfg_optimization
-    cfg.cfg_optimization = want
-    try:
-        yield
-    finally:
-        cfg.cfg_optimization = old
 
 
 def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) -> int:
@@ -64,13 +38,16 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) 
     if threads is not None and not 1 <= int(threads) <= 1024:
         raise SimulationError(f"threads must be between 1 and 1024, got {threads}")
     fast = fast_math()
-    key = (arch, precision, threads, fast)
+    cfg_opt = cfg_optimization()
+    key = (arch, precision, threads, fast, cfg_opt)
     if _state["key"] == key:
         return _state["generation"]
     kwargs = dict(arch=getattr(ti, arch), default_fp=getattr(ti, precision),
                   default_ip=ti.i32, offline_cache=True, fast_math=fast)
-    if threads and arch == "cpu":
-        kwargs["cpu_max_num_threads"] = threads
+    if arch == "cpu":
+        kwargs["cfg_optimization"] = cfg_opt
+        if threads:
+            kwargs["cpu_max_num_threads"] = threads
     if _state["key"] is not None:
         ti.reset()
     with contextlib.redirect_stdout(sys.stderr):  # ti.init prints "Starting on arch" to stdout

@@ -48,26 +48,6 @@ def test_batched_checkpointed_gradient_matches_single_pairs(small):
         np.testing.assert_allclose(g[b], g1[0], rtol=1e-11, atol=1e-18)
 
 
-@pytest.mark.slow
-def test_a_reverse_sweep_compiled_with_the_cfg_passes_gives_the_gradient_to_rounding(
-        small, monkeypatch):
-    """The suite compiles reverse sweeps without Taichi's CFG passes (tests/conftest.py, for
-    half the compile time): the gradient is the one compiled with them (the default) to
-    rounding, the fitness the same bits, and forward kernels keep the passes."""
-    import taichi as ti
-
-    from taichi_softbot import backend, grad
-    assert backend.reverse_cfg_optimization() is False
-    ph = np.random.default_rng(1).random((2,) + small.shape)
-    fit, g = grad.value_and_grad("paper", small, ph, segment=5)      # the runner of the tests
-    assert ti.lang.impl.current_cfg().cfg_optimization is True
-    monkeypatch.setattr(backend, "REVERSE_CFG_OPTIMIZATION", True)
-    fit_on, g_on = grad.value_and_grad("paper", small, ph, segment=6)   # a new runner
-    assert np.array_equal(fit, fit_on)
-    scale = np.abs(g).max()
-    assert scale > 0 and np.abs(g - g_on).max() <= 1e-12 * scale
-
-
 @pytest.fixture(scope="module")
 def hollow():
     """6x4x4 with a cavity and a slot: voxels across them face each other unbonded, so the

@@ -23,7 +23,6 @@ from abc import ABC, abstractmethod
 import numpy as np
 import taichi as ti
 
-from ..backend import reverse_mode_kernels
 from .base import OK, BatchInput
 
 
@@ -179,14 +178,6 @@ def run(adj: SegmentedAdjoint, batch: BatchInput, trace_grad):
     ok = status == OK
     fit, gtr = trace_grad(trace, ok)
     gtr = np.where(ok[:, None, None], gtr, 0.0)
-    with reverse_mode_kernels():
-        return _reverse(adj, batch, gtr, ok, sample_at, n_run, n_seg, fit, trace, status)
-
-
-def _reverse(adj, batch, gtr, ok, sample_at, n_run, n_seg, fit, trace, status):
-    """The reverse sweep of `run`: latest segment first (its kernels compiled as
-    backend.reverse_mode_kernels says)."""
-    K = adj.K
     adj.begin_reverse(ok)
     filled = adj.forward_fills_slots()
     for seg in reversed(range(n_seg)):
