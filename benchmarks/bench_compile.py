@@ -1,7 +1,7 @@
 """What a new engine costs before its first step: kernel compilation, the offline cache and the
 engines shared by the Simulators of a process.
 
-    python benchmarks/bench_compile.py [--preset paper] [--batch 2] [--cfg {0,1}] [--json]
+    python benchmarks/bench_compile.py [--preset paper] [--batch 2] [--json]
 
 Times the first call of a Simulator (a new engine: its kernels compiled, or loaded from Taichi's
 offline cache when an earlier process compiled them), a second Simulator of the same preset and
@@ -9,25 +9,22 @@ batch shape (the process's shared engine: nothing compiled), and a Simulator of 
 one number changed (its constants are compiled into the kernels: a new engine). Run it twice
 to see the offline cache; TI_OFFLINE_CACHE_FILE_PATH=DIR points the cache at a fresh folder
 for a cold start. Then the first gradient of the same batch (its adjoint engine: the
-reverse-mode kernels compiled). --cfg 0 compiles without Taichi's control-flow-graph passes
-(TAICHI_SOFTBOT_CFG_OPTIMIZATION=0). Prints one JSON object with --json.
+reverse-mode kernels compiled). Prints one JSON object with --json.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
 import numpy as np
 
 
-def measure(preset: str = "paper", batch: int = 2, cfg_optimization: bool = True) -> dict:
+def measure(preset: str = "paper", batch: int = 2) -> dict:
     import taichi as ti
 
     from taichi_softbot import Simulator, backend, grad
-    os.environ["TAICHI_SOFTBOT_CFG_OPTIMIZATION"] = "1" if cfg_optimization else "0"
     from taichi_softbot.morphology import Morphology
     from taichi_softbot.preset import load_preset
 
@@ -37,8 +34,7 @@ def measure(preset: str = "paper", batch: int = 2, cfg_optimization: bool = True
     m = Morphology(np.where(r.random((6, 3, 3)) < 0.5, 3, 1).astype(np.uint8), name="6x3x3")
     p = load_preset(preset)
     phases = np.zeros((batch,) + m.shape)
-    out = {"preset": preset, "batch": batch, "morphology": m.name,
-           "cfg_optimization": bool(cfg_optimization)}
+    out = {"preset": preset, "batch": batch, "morphology": m.name}
     # the third case: the first nonzero of these numbers changed by one part in 1e9 (the same
     # physics, other constants)
     name = next(k for k in ("youngs_modulus", "bond_damping", "voxel_size")
@@ -62,8 +58,6 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--batch", type=int, default=2)
-    ap.add_argument("--cfg", type=int, choices=(0, 1), default=1,
-                    help="kernels with Taichi's control-flow-graph passes (1, the default)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     if args.batch < 1:
@@ -71,7 +65,7 @@ def main(argv=None) -> int:
         return 2
     from taichi_softbot.errors import SoftbotError
     try:
-        res = measure(args.preset, args.batch, bool(args.cfg))
+        res = measure(args.preset, args.batch)
     except SoftbotError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

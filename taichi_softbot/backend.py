@@ -11,20 +11,6 @@ ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
 
 _state: dict = {"key": None, "generation": 0}
 
-# Taichi's control-flow-graph passes (store forwarding, dead-store elimination across a
-# kernel's blocks) take about half the compile time of a gradient (voxel_body's reverse-mode
-# beam kernel `_bonds.grad`) and make a reverse sweep about 1.5x faster on a 20x8x8 body. They
-# stay on by default. TAICHI_SOFTBOT_CFG_OPTIMIZATION=0 compiles every CPU kernel without them,
-# for work that compiles more than it runs, such as the test suite (tests/conftest.py); results
-# then differ from the default's by rounding. docs/performance.md, "Kernel compilation".
-def cfg_optimization() -> bool:
-    """Whether CPU kernels get Taichi's CFG passes (TAICHI_SOFTBOT_CFG_OPTIMIZATION, default 1)."""
-    raw = os.environ.get("TAICHI_SOFTBOT_CFG_OPTIMIZATION", "1").strip().lower()
-    if raw not in ("0", "1", "true", "false", "yes", "no", "on", "off"):
-        raise SimulationError(f"TAICHI_SOFTBOT_CFG_OPTIMIZATION must be 0 or 1, got {raw!r}")
-    return raw in ("1", "true", "yes", "on")
-
-
 def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) -> int:
     """Start (or restart, if the settings changed) Taichi; returns a generation number that
     changes on every restart, so that engines know their fields were freed."""
@@ -38,16 +24,13 @@ def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) 
     if threads is not None and not 1 <= int(threads) <= 1024:
         raise SimulationError(f"threads must be between 1 and 1024, got {threads}")
     fast = fast_math()
-    cfg_opt = cfg_optimization()
-    key = (arch, precision, threads, fast, cfg_opt)
+    key = (arch, precision, threads, fast)
     if _state["key"] == key:
         return _state["generation"]
     kwargs = dict(arch=getattr(ti, arch), default_fp=getattr(ti, precision),
                   default_ip=ti.i32, offline_cache=True, fast_math=fast)
-    if arch == "cpu":
-        kwargs["cfg_optimization"] = cfg_opt
-        if threads:
-            kwargs["cpu_max_num_threads"] = threads
+    if threads and arch == "cpu":
+        kwargs["cpu_max_num_threads"] = threads
     if _state["key"] is not None:
         ti.reset()
     with contextlib.redirect_stdout(sys.stderr):  # ti.init prints "Starting on arch" to stdout

@@ -5,10 +5,6 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-# the suite compiles more than it runs: kernels without Taichi's CFG passes compile in about
-# half the time (taichi_softbot/backend.py; tests/test_backend.py compares with the default);
-# inherited by the processes the tests start
-os.environ.setdefault("TAICHI_SOFTBOT_CFG_OPTIMIZATION", "0")
 
 
 @pytest.fixture(scope="session")
@@ -52,8 +48,7 @@ def small_file(small, tmp_path_factory):
 # kernels compile once in that process. These files build the same voxel_body gradient
 # engines (paper preset, the 6x3x3 `small` body, batches of 1 and 2, whole-run and 5-step
 # segments): one worker runs them all, and each adjoint engine compiles once.
-SHARED_WORKER = {"test_backend.py", "test_budget.py", "test_determinism.py", "test_grad.py",
-                 "test_run.py"}
+SHARED_WORKER = {"test_budget.py", "test_determinism.py", "test_grad.py", "test_run.py"}
 # the groups that take longest (TEST_TIMES_LOG, docs/testing.md), longest first: they start
 # first and the short files fill the end, so that neither worker waits for the other
 LONGEST_FIRST = ["voxel-body-gradients", "test_executors.py", "test_mpm.py",
