@@ -4,12 +4,14 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+from collections import OrderedDict
 
 from .errors import SimulationError
 
 ARCHS = ("cpu", "cuda", "vulkan", "metal", "gpu")
 
 _state: dict = {"key": None, "generation": 0}
+
 
 def init(arch: str = "cpu", precision: str = "f64", threads: int | None = None) -> int:
     """Start (or restart, if the settings changed) Taichi; returns a generation number that
@@ -59,3 +61,29 @@ def current() -> tuple | None:
 
 def generation() -> int:
     return _state["generation"]
+
+
+class RuntimeCache:
+    """Objects that hold Taichi fields (engines, adjoint runners), kept for reuse under a key:
+    the `size` most recently used of the current runtime. Those of an earlier runtime (their
+    fields freed by a restart) are dropped on the next build."""
+
+    def __init__(self, size: int):
+        self.size = int(size)
+        self._items: OrderedDict = OrderedDict()
+
+    def get(self, key, build):
+        """The object for `key` in the current runtime, `build()` on first use."""
+        k = (_state["generation"], key)
+        if k in self._items:
+            self._items.move_to_end(k)
+            return self._items[k]
+        for old in [o for o in self._items if o[0] != k[0]]:
+            del self._items[old]
+        while len(self._items) >= self.size:
+            self._items.popitem(last=False)          # the least recently used, and its fields
+        obj = self._items[k] = build()
+        return obj
+
+    def __len__(self) -> int:
+        return len(self._items)

@@ -13,7 +13,6 @@ forward-mode directional derivative: engines.JVPS. Metric adjoints: metrics.METR
 """
 from __future__ import annotations
 
-from collections import OrderedDict
 from typing import Sequence
 
 import numpy as np
@@ -44,8 +43,8 @@ def metric_and_grad(metric: str, trace: np.ndarray, ok: np.ndarray):
 
 
 # ---- the API ---------------------------------------------------------------------------------
-RUNNERS = 16         # adjoint runners kept per process (each holds its K + 1 state slots)
-_CACHE: OrderedDict = OrderedDict()
+# adjoint runners kept per process (each holds its K + 1 state slots), of the current runtime
+RUNNERS = backend.RuntimeCache(16)
 _SIMS: dict = {}
 
 
@@ -69,19 +68,13 @@ def _runner_class(preset: Preset, engine: str, forward_mode: bool = False):
 
 def _runner(preset: Preset, sim: Simulator, batch, segment, forward_mode: bool = False):
     cls = _runner_class(preset, sim.engine_name, forward_mode)
-    gen = backend.init(sim.arch, preset.precision, sim.threads)
+    backend.init(sim.arch, preset.precision, sim.threads)
     eng_dt = sim.engine_for(batch.batch_size, batch.canvas).time_step(batch)
     steps, _ = sample_times(eng_dt, preset.total_time, preset.sample_interval,
                             start=preset.settle_time)
-    key = (gen, repr(preset), batch.batch_size, tuple(batch.canvas), steps, segment, cls)
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
-    while len(_CACHE) >= RUNNERS:
-        _CACHE.popitem(last=False)             # the least recently used runner and its fields
+    key = (repr(preset), batch.batch_size, tuple(batch.canvas), steps, segment, cls)
     args = () if forward_mode else (segment,)
-    _CACHE[key] = cls(preset, batch.batch_size, batch.canvas, steps, *args)
-    return _CACHE[key]
+    return RUNNERS.get(key, lambda: cls(preset, batch.batch_size, batch.canvas, steps, *args))
 
 
 def value_and_grad(preset: "str | Preset", morphologies: "Morphology | Sequence[Morphology]",

@@ -7,12 +7,11 @@
 One call simulates the whole batch in the same Taichi fields. Engines are shared by every
 Simulator of the process, per (engine, preset, batch size, canvas): a kernel is instantiated
 for one engine's fields, so a new engine costs a compile or a load from Taichi's offline
-cache (seconds either way; docs/performance.md), and repeated calls with the same preset and shape, from any
-Simulator, reuse the fields and the compiled kernels.
+cache (seconds either way; docs/performance.md), and repeated calls with the same preset and
+shape, from any Simulator, reuse the fields and the compiled kernels.
 """
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -107,25 +106,16 @@ def free_end_weights(m: Morphology, spec, preset: "Preset | None" = None) -> np.
     return w
 
 
-# engines shared by the Simulators of this process, least recently used first:
-# (runtime generation, engine class, preset, batch size, canvas) -> engine
-_SHARED: "OrderedDict[tuple, object]" = OrderedDict()
-SHARED_ENGINES = 24
+# engines shared by the Simulators of this process, per (engine class, preset, batch size,
+# canvas); those of an earlier Taichi runtime are dropped (their fields were freed)
+SHARED_ENGINES = backend.RuntimeCache(24)
 
 
-def shared_engine(cls, preset: Preset, batch_size: int, canvas: tuple, generation: int):
-    """The process's engine of class `cls` for this preset and batch shape, built on first use.
-    Engines of an earlier Taichi runtime are dropped (their fields were freed)."""
-    key = (generation, cls, repr(preset), int(batch_size), tuple(canvas))
-    if key in _SHARED:
-        _SHARED.move_to_end(key)
-        return _SHARED[key]
-    for k in [k for k in _SHARED if k[0] != generation]:
-        del _SHARED[k]
-    while len(_SHARED) >= SHARED_ENGINES:
-        _SHARED.popitem(last=False)
-    eng = _SHARED[key] = cls(preset, int(batch_size), tuple(canvas))
-    return eng
+def shared_engine(cls, preset: Preset, batch_size: int, canvas: tuple):
+    """The process's engine of class `cls` for this preset and batch shape, built on first use
+    in the current Taichi runtime."""
+    return SHARED_ENGINES.get((cls, repr(preset), int(batch_size), tuple(canvas)),
+                              lambda: cls(preset, int(batch_size), tuple(canvas)))
 
 
 class Simulator:
@@ -154,7 +144,7 @@ class Simulator:
             # an engine whose layout suits only CPUs names its GPU layout (same physics)
             if self.arch != "cpu" and getattr(cls, "gpu_engine", None):
                 cls = ENGINES.get(cls.gpu_engine)
-            self._engines[key] = shared_engine(cls, self.preset, batch_size, canvas, gen)
+            self._engines[key] = shared_engine(cls, self.preset, batch_size, canvas)
         return self._engines[key]
 
     _engine = engine_for      # the former name, kept for callers outside the package
