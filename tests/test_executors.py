@@ -254,7 +254,10 @@ def test_gradient_optimisers_evaluate_on_the_workers_and_match_local(
         ref = command("local", exact, tag="exact")
         assert command("processes", exact, tag="exact") == ref
     else:
-        ref = command("local", dict(os.environ), tag="fast")
+        # the local reference run in this process: the command line's code path, without
+        # a new process that would compile the same kernels again
+        assert main([*base, "--out", str(tmp_path / "fast-local")]) == 0
+        ref = outcome(tmp_path / "fast-local")
     assert len(ref["history"]) == len(ref["champions"]) == gens
     # fast math, the module's pool (its log shows where the gradients were computed)
     ex = shared["processes"]
@@ -275,19 +278,21 @@ def test_gradient_tasks_on_the_workers_equal_local_ones_to_rounding(shared, smal
     process with another history (here the workers of earlier tests) or thread count."""
     from taichi_softbot.formats import read_morphology
     m = read_morphology(small_file)
-    task = EvaluationTask(np.random.default_rng(2).uniform(0, 1, (3, 1) + m.shape), [m],
+    # 2 controllers: on 2 workers, slices of the one-pair shape that the gradient runs above
+    # compiled there; here, a batch of 2 after one of 1
+    task = EvaluationTask(np.random.default_rng(2).uniform(0, 1, (2, 1) + m.shape), [m],
                           load_preset("paper"), need="values+grad")
     threads = shared["processes"].worker_threads            # of every worker here
-    other_task = EvaluationTask(np.random.default_rng(5).uniform(0, 1, (2, 1) + m.shape), [m],
+    other_task = EvaluationTask(np.random.default_rng(5).uniform(0, 1, (1, 1) + m.shape), [m],
                                 load_preset("paper"), need="values+grad")
     with make_executor("local", threads=threads) as local:
-        whole = local.evaluate(task)                        # 1 batch of 3
+        whole = local.evaluate(task)                        # 1 batch of 2
         local.evaluate(other_task)                          # fields of another shape
         again = local.evaluate(task)
     with make_executor("local", threads=threads + 1) as other:
         more = other.evaluate(task)
     np.testing.assert_array_equal(again.grad, whole.grad)
-    assert whole.grad.shape == (3, 1) + m.shape and np.isfinite(whole.grad).all()
+    assert whole.grad.shape == (2, 1) + m.shape and np.isfinite(whole.grad).all()
     scale = np.abs(whole.grad).max()
     assert scale > 0
     for name in ("processes", "dask"):
