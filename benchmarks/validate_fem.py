@@ -42,6 +42,7 @@ class Cache:
 
     def __init__(self, folder):
         self.folder = Path(folder) if folder else None
+        self.memory: dict = {}
         if self.folder:
             try:
                 self.folder.mkdir(parents=True, exist_ok=True)
@@ -49,14 +50,33 @@ class Cache:
                 raise SoftbotError(f"cannot create cache folder {self.folder}: {e}") from None
 
     def get(self, key):
+        if key in self.memory:
+            return self.memory[key]
         if self.folder and (self.folder / f"{key}.json").is_file():
             return json.loads((self.folder / f"{key}.json").read_text())
         return None
 
     def put(self, key, value):
+        self.memory[key] = value
         if self.folder:
             (self.folder / f"{key}.json").write_text(json.dumps(value))
         return value
+
+
+def seed_fem(cache, path, preset_name):
+    """Put the FE series of an earlier run's JSON output in `cache` (a memory cache when no
+    --cache-dir is given), so that only the engines are computed."""
+    try:
+        data = json.loads(Path(path).read_text())
+        series = data["fem"]
+        if data["preset"] != preset_name:
+            raise SoftbotError(f"{path}: FE values of preset '{data['preset']}', not "
+                               f"'{preset_name}'")
+        for name, rows in series.items():
+            for r in rows:
+                cache.put(f"fem_{preset_name}_{name}_{r['element']}_{r['joins']}_n{r['n']}", r)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SoftbotError(f"cannot read FE values from {path}: {e}") from None
 
 
 def fem_series(name, morph, preset, refinements, element, cache, cached_only=False,
@@ -164,6 +184,9 @@ def main(argv=None):
     ap.add_argument("--cache-dir", help="keep and reuse every result as files here")
     ap.add_argument("--cached-only", action="store_true",
                     help="with --cache-dir: report what is cached, compute nothing")
+    ap.add_argument("--fem-from", metavar="JSON",
+                    help="take the FE values from an earlier --json output (e.g. "
+                         "results/validation/fem.json) instead of solving them again")
     ap.add_argument("--list", action="store_true", help="list the case names and exit")
     args = ap.parse_args(argv)
     try:
@@ -187,6 +210,8 @@ def main(argv=None):
         if args.lattice_joins:
             preset = preset.replace(joins=args.lattice_joins)
         cache = Cache(args.cache_dir)
+        if args.fem_from:
+            seed_fem(cache, args.fem_from, preset.name)
         t0 = time.perf_counter()
         out = {"preset": preset.name, "fem_element": args.element, "fem_joins": args.joins,
                "lattice_joins": preset.joins,
