@@ -1,5 +1,6 @@
 """The finite-element reference (taichi_softbot.validation) against beam theory and exact
 elasticity, its convergence with refinement, and one small morphology against the lattice."""
+import json
 import math
 import sys
 from pathlib import Path
@@ -121,3 +122,25 @@ def test_benchmark_rejects_unknown_case():
 
     assert main(["--cases", "no_such_sam", "--engines", "none"]) == 2
     assert main(["--engines", "voxelyze", "--cases", "block"]) == 2
+
+
+def test_benchmark_takes_fe_values_from_an_earlier_output(tmp_path, capsys):
+    """--fem-from: the FE series of a JSON output (here the committed one) are reported as
+    they are, without solving; an unreadable file or another preset's values are one-line
+    errors."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from validate_fem import main
+    committed = Path(__file__).resolve().parents[1] / "results" / "validation" / "fem.json"
+    assert main(["--fem-from", str(committed), "--engines", "none", "--cases", "catheter_1",
+                 "--refinements", "1,2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    ref = json.loads(committed.read_text())["fem"]["catheter_1"]
+    assert out["fem"]["catheter_1"] == ref and out["wall_s"] < 5.0
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert main(["--fem-from", str(bad), "--engines", "none", "--cases", "block"]) == 2
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"preset": "paper", "fem": {}}))
+    assert main(["--fem-from", str(other), "--engines", "none", "--cases", "block"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "cannot read FE values" in err[0] and "'paper'" in err[1]
