@@ -4,7 +4,8 @@ that straddle a kink, per (preset, morphology, phase), runs cut to --steps steps
     python benchmarks/gradcheck_sams.py --steps 1000 [--presets paper paper-clean physical]
         [--phases 0 0.1 0.25 random] [--morphologies catheter_1 catheter_2 catheter_3]
 
-Prints one JSON object per line, then a summary line {"worst_smooth": ..., "non_smooth": ...}.
+Prints one JSON object per line (with the worst smooth check in full), then a summary line
+{"steps": ..., "worst_smooth": ..., "smooth": ..., "non_smooth": ...} (counts of checks).
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("--h", type=float, default=1e-6)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    worst, kinks = 0.0, 0
+    worst, kinks, smooth_total = 0.0, 0, 0
     for name in args.presets:
         preset = preset_with_steps(load_preset(name), args.steps)
         for mname in args.morphologies:
@@ -56,11 +57,20 @@ def main(argv=None) -> int:
                                        "kink_gap": r["checks"][k]["kink_gap"],
                                        "one_sided": r["checks"][k]["one_sided"]}
                                       for k in r["non_smooth"]]}
+                smooth = [c for k, c in enumerate(r["checks"]) if k not in r["non_smooth"]]
+                if smooth:               # the check that sets max_rel_error, for diagnosis
+                    c = max(smooth, key=lambda c: c["rel_error"])
+                    row["worst_smooth_check"] = {
+                        k: c.get(k) for k in ("kind", "voxel", "rel_error", "autodiff",
+                                              "finite_difference", "kink_gap", "h_used",
+                                              "one_sided")}
                 print(json.dumps(row), flush=True)
                 if r["max_rel_error"] is not None:
                     worst = max(worst, r["max_rel_error"])
                 kinks += len(r["non_smooth"])
-    print(json.dumps({"steps": args.steps, "worst_smooth": worst, "non_smooth": kinks}))
+                smooth_total += r["smooth_checks"]
+    print(json.dumps({"steps": args.steps, "worst_smooth": worst, "smooth": smooth_total,
+                      "non_smooth": kinks}))
     return 0
 
 

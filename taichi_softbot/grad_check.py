@@ -6,13 +6,14 @@ along single voxels (the largest |gradient| ones plus random others).
 
 The engines are piecewise smooth (contact on/off, contact-list rebuilds, the voxel_body bond's
 small/large-angle switch, floor stick/slip): a switch inside [phi - h d, phi + h d] makes the
-central difference that of neither branch. Each check therefore also takes the one-sided
-differences at h and at h/10: on a smooth stretch the forward-minus-backward gap is the
-curvature term, h f'' at h and ten times less at h/10; a kink leaves a gap that does not scale
-so. A check whose gaps break that rule by more than `kink_tol` (relative) straddles a kink;
-if its one-sided differences at h/10 agree (no kink within h/10) it is checked against the
-h/10 central difference instead ("h_used"), else it is marked "smooth": false; max_rel_error is
-taken over the smooth checks only.
+central difference that of neither branch. Each check therefore takes the one-sided
+differences at three scales, h, h/10 and h/100. A scale s is resolved when f is smooth there
+to within `kink_tol` (relative): the forward-minus-backward gaps at s and s/10 scale as the
+curvature term (gap(s) = 10 gap(s/10)), and the central differences at s and s/10 agree (on a
+smooth stretch they differ by s^2 / 6 times the third derivative). The check compares
+autodiff with the central difference at the largest resolved scale ("h_used": h, else h/10);
+with neither resolved (a kink within h/10, or switches dense at every scale, as on a body in
+many contacts) it is marked "smooth": false. max_rel_error is taken over the smooth checks.
 """
 from __future__ import annotations
 
@@ -66,6 +67,29 @@ def kink_gap(fwd_h: float, bwd_h: float, fwd_h10: float, bwd_h10: float) -> floa
     return abs(g_h - 10.0 * g_h10)
 
 
+def classify(ad: float, f0: float, fs, steps_h, floor: float = 0.0,
+             kink_tol: float = KINK_TOL) -> dict:
+    """One check: autodiff `ad` against differences of f(phi +- s d) (`fs` = [f(+s0), f(-s0),
+    f(+s1), f(-s1), f(+s2), f(-s2)] for the scales `steps_h`, largest first) at the largest
+    resolved scale. Relative to max(|ad|, |fd|, floor)."""
+    fwd = [float((fs[2 * i] - f0) / s) for i, s in enumerate(steps_h)]
+    bwd = [float((f0 - fs[2 * i + 1]) / s) for i, s in enumerate(steps_h)]
+    cd = [(a + b) / 2.0 for a, b in zip(fwd, bwd)]
+    den = max(abs(ad), abs(cd[0]), floor, 1e-300)
+    # scale i resolved: gaps that scale as curvature, central differences that agree
+    n = len(steps_h) - 1
+    gaps = [kink_gap(fwd[i], bwd[i], fwd[i + 1], bwd[i + 1]) / den for i in range(n)]
+    spread = [abs(cd[i] - cd[i + 1]) / den for i in range(n)]
+    ok = [gaps[i] <= kink_tol and spread[i] <= kink_tol for i in range(n)]
+    i = next((j for j in range(n) if ok[j]), None)
+    smooth = i is not None
+    i = i if smooth else 0                       # an unresolved check is reported at h
+    den = max(abs(ad), abs(cd[i]), floor, 1e-300)
+    return {"smooth": smooth, "h_used": steps_h[i], "fd": cd[i], "gap": gaps[i],
+            "spread": spread[i], "rel": abs(ad - cd[i]) / den, "forward": fwd,
+            "backward": bwd, "central": cd}
+
+
 def gradcheck(preset: Preset, morph: Morphology, phase: np.ndarray, rng: np.random.Generator,
               directions: int = 4, voxels: int = 4, h: float = 1e-6, metric: str | None = None,
               arch: str = "cpu", kink_tol: float = KINK_TOL) -> dict:
@@ -95,30 +119,20 @@ def gradcheck(preset: Preset, morph: Morphology, phase: np.ndarray, rng: np.rand
         d = np.zeros(morph.shape)
         d.flat[i] = 1.0
         dirs.append(("voxel", d))
-    h10 = h / 10.0
-    # one batch: the point itself, then per check phi + h d, phi - h d, phi + h/10 d, phi - h/10 d
-    batch = np.concatenate([phase[None]] + [[phase + h * d, phase - h * d, phase + h10 * d,
-                                             phase - h10 * d] for _, d in dirs])
+    steps_h = [h, h / 10.0, h / 100.0]
+    # one batch: the point itself, then per check phi +- s d for s = h, h/10, h/100
+    batch = np.concatenate([phase[None]] + [[phase + sgn * s * d for s in steps_h
+                                             for sgn in (1.0, -1.0)] for _, d in dirs])
     f_all = Simulator(preset, arch=arch).run([morph], batch).fitness(metric)
-    f0, fpm = float(f_all[0]), f_all[1:].reshape(-1, 4)
+    f0, fpm = float(f_all[0]), f_all[1:].reshape(-1, 2 * len(steps_h))
     scale = float(np.abs(g).max())
     rows, worst, worst_all, kinks = [], 0.0, 0.0, []
-    for k, ((kind, d), (fp, fm, fp10, fm10)) in enumerate(zip(dirs, fpm)):
+    for k, ((kind, d), fs) in enumerate(zip(dirs, fpm)):
         ad = float((g * d).sum())
-        fd = float((fp - fm) / (2.0 * h))
-        one = [float((fp - f0) / h), float((f0 - fm) / h),
-               float((fp10 - f0) / h10), float((f0 - fm10) / h10)]
-        # relative to the larger of the two; a single voxel's tiny derivative is measured
-        # against 1e-3 of the largest gradient entry (finite differences resolve no better)
-        den = max(abs(ad), abs(fd), 1e-3 * scale if kind == "voxel" else 0.0, 1e-300)
-        gap = kink_gap(*one) / den
-        smooth, h_used = bool(gap <= kink_tol), h
-        if not smooth and abs(one[2] - one[3]) / den <= kink_tol:
-            # a kink within h but none within h/10: the h/10 central difference measures
-            # the derivative of the branch the run took
-            fd, smooth, h_used = float((fp10 - fm10) / (2.0 * h10)), True, h10
-            den = max(abs(ad), abs(fd), 1e-3 * scale if kind == "voxel" else 0.0, 1e-300)
-        rel = abs(ad - fd) / den
+        floor = 1e-3 * scale if kind == "voxel" else 0.0
+        c = classify(ad, f0, fs, steps_h, floor, kink_tol)
+        smooth, h_used, fd, gap, rel = c["smooth"], c["h_used"], c["fd"], c["gap"], c["rel"]
+        fwd, bwd, cd = c["forward"], c["backward"], c["central"]
         worst_all = max(worst_all, rel)
         if smooth:
             worst = max(worst, rel)
@@ -126,9 +140,11 @@ def gradcheck(preset: Preset, morph: Morphology, phase: np.ndarray, rng: np.rand
             kinks.append(k)
         row = {"kind": kind, "autodiff": ad, "finite_difference": fd, "rel_error": rel,
                "smooth": smooth, "h_used": h_used, "kink_gap": gap,
-               "one_sided": {"forward_h": one[0], "backward_h": one[1],
-                             "forward_h10": one[2], "backward_h10": one[3]},
-               "finite_difference_h10": float((fp10 - fm10) / (2.0 * h10))}
+               "scale_spread": c["spread"],
+               "one_sided": {"forward_h": fwd[0], "backward_h": bwd[0],
+                             "forward_h10": fwd[1], "backward_h10": bwd[1],
+                             "forward_h100": fwd[2], "backward_h100": bwd[2]},
+               "finite_difference_h10": cd[1], "finite_difference_h100": cd[2]}
         if kind == "voxel":
             row["voxel"] = [int(c) for c in np.unravel_index(int(np.flatnonzero(d)[0]),
                                                              morph.shape)]
@@ -223,12 +239,14 @@ def gradcheck_command(args) -> int:
             where = f" {tuple(r['voxel'])}" if r["kind"] == "voxel" else ""
             print(f"  {r['kind']:9s}{where:14s} autodiff {r['autodiff']:+.9e}  "
                   f"central diff {r['finite_difference']:+.9e}  rel {r['rel_error']:.2e}"
-                  + ("" if r["h_used"] == res["h"] else f"  (kink within h: h/10 used)")
-                  + ("" if r["smooth"] else f"  kink (one-sided gap {r['kink_gap']:.1e})"))
+                  + ("" if r["h_used"] == res["h"] or not r["smooth"]
+                     else "  (kink within h: h/10 used)")
+                  + ("" if r["smooth"] else f"  unresolved (kink gap {r['kink_gap']:.1e}, "
+                                            f"scale spread {r['scale_spread']:.1e})"))
         worst = res["max_rel_error"]
         print(f"worst relative error over {res['smooth_checks']} smooth checks "
               + (f"{worst:.3e}" if worst is not None else "-")
-              + (f"; {len(res['non_smooth'])} checks straddle a kink (all: "
+              + (f"; {len(res['non_smooth'])} checks unresolved by differences (all: "
                  f"{res['max_rel_error_all']:.3e})" if res["non_smooth"] else ""))
     return 0
 

@@ -94,3 +94,34 @@ def test_kink_gap_tells_a_kink_from_curvature():
     for at in (3e-7, 3e-8, -5e-7):
         kink = lambda x: np.sin(40.0 * x + 0.3) + 0.1 * abs(x - at)    # slope jump 0.2
         assert kink_gap(*one_sided(kink)) / 40.0 > 3 * KINK_TOL
+
+
+def test_a_check_is_resolved_at_the_largest_scale_where_its_differences_agree():
+    """gradcheck's classification on known functions: a smooth function is checked at h; a
+    slope jump between h/10 and h moves the check to h/10; a slope jump within h/10, or small
+    jumps at every scale (a body in many contacts), leaves it unresolved ("smooth": false); a
+    wrong derivative on a smooth stretch is still reported as an error."""
+    from taichi_softbot.grad_check import classify
+    h = 1e-6
+    steps = [h, h / 10, h / 100]
+
+    def check(f, ad):
+        fs = [f(sgn * s) for s in steps for sgn in (1.0, -1.0)]
+        return classify(ad, f(0.0), fs, steps)
+
+    smooth = lambda x: np.sin(40.0 * x + 0.3)
+    slope = 40.0 * np.cos(0.3)
+    c = check(smooth, slope)
+    assert c["smooth"] and c["h_used"] == h and c["rel"] < 1e-8
+    wrong = check(smooth, slope * (1 + 1e-3))       # an adjoint 0.1% off is not excused
+    assert wrong["smooth"] and 5e-4 < wrong["rel"] < 2e-3
+    for at in (3e-7, -5e-7):                        # a kink between h/10 and h
+        c = check(lambda x: smooth(x) + 0.1 * abs(x - at), slope - 0.1 * np.sign(at))
+        assert c["smooth"] and c["h_used"] == h / 10 and c["rel"] < 1e-8
+    c = check(lambda x: smooth(x) + 0.1 * abs(x - 3e-9), slope - 0.1)   # within h/100
+    assert not c["smooth"]
+    # slope jumps of 1e-3 of the slope at random places on every scale from 1e-9 to 1e-5
+    where = np.random.default_rng(0).choice([-1.0, 1.0], 60) * np.logspace(-9, -5, 60)
+    rough = lambda x: smooth(x) + 0.02 * np.abs(x - where).sum()
+    c = check(rough, slope)
+    assert not c["smooth"]

@@ -23,7 +23,7 @@ def test_gradcheck_paper_small(small, tmp_path, capsys):
     assert rc == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["preset"] == "paper" and out["directions"] == 3
-    assert out["max_rel_error"] < 1e-4, out
+    assert out["smooth_checks"] >= 4 and out["max_rel_error"] < 1e-4, out
     assert any(abs(r["autodiff"]) > 1e-6 for r in out["checks"])     # not a zero gradient
     g = np.load(tmp_path / "sens" / "sensitivity.npy")
     assert g.shape == small.shape and np.abs(g).max() > 0
@@ -160,7 +160,7 @@ def test_gradcheck_physical_mass_spring(block, tmp_path, capsys):
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["engine"] == "mass_spring" and out["settle_time"] == 0.0
     assert out["total_time"] > 0.006                       # 1000 steps of 6.36e-6 s
-    assert out["max_rel_error"] < 1e-4, out
+    assert out["smooth_checks"] >= 4 and out["max_rel_error"] < 1e-4, out
     assert min(abs(r["finite_difference"]) for r in out["checks"]) > 1e-3 * out["grad_max_abs"]
     p = preset_with_steps(load_preset("physical"), 1000)
     ph = np.random.default_rng(0).random((1,) + block.shape)
@@ -241,7 +241,7 @@ def test_mass_spring_gradient_with_floor_and_self_collision():
                                                            self_collision="envelope"), 600)
     ph = np.random.default_rng(3).random(hook.shape)
     res = gradcheck(p, hook, ph, np.random.default_rng(4), directions=3, voxels=3, h=1e-6)
-    assert res["max_rel_error"] < 1e-4, res
+    assert res["smooth_checks"] >= 4 and res["max_rel_error"] < 1e-4, res
     _, _, runner = grad.value_and_grad(p, hook, ph[None], return_runner=True)
     eng = runner.eng
     assert eng.positions()[0, :, 2].min() < -1e-7          # below the floor at the end

@@ -321,7 +321,7 @@ def test_phase_gradient_matches_central_differences_and_segments(tmp_path, capsy
                "--steps", "20", "--directions", "2", "--voxels", "2", "--json"])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc == 0 and out["engine"] == "mpm" and out["precision"] == "f64"
-    assert out["max_rel_error"] <= 1e-4, out
+    assert out["smooth_checks"] >= 3 and out["max_rel_error"] <= 1e-4, out
     assert max(abs(r["autodiff"]) for r in out["checks"]) > 1e-5       # not a zero gradient
     p = preset_with_steps(load_preset("physical"), 20, "mpm")
     ph = np.random.default_rng(3).random((1,) + m.shape)
