@@ -17,6 +17,10 @@ seeds:
 - 1
 - 2
 - 3
+- 4
+- 5
+- 6
+- 7
 generations: 50
 budget_steps: null
 pop_size: 50
