@@ -262,30 +262,33 @@ def _checkpoint_generation(path):
 
 
 def _start_and_stop(cmd, kw, folder, after, sig):
-    """Start a run, send `sig` once `after` generations are checkpointed; returns (rc, gen)."""
+    """Start a run, send `sig` once `after` generations are checkpointed; returns (rc, the
+    generation checkpointed when the run had stopped, stderr). A generation of these runs
+    takes milliseconds once compiled, so the run goes on between the check and the signal:
+    only the checkpoint read after it stopped says where it stopped."""
     p = subprocess.Popen(cmd, **kw)
     deadline = time.time() + 240
     while _checkpoint_generation(folder) < after and p.poll() is None:
         assert time.time() < deadline, "run did not progress"
         time.sleep(0.01)
-    gen = _checkpoint_generation(folder)
     running = p.poll() is None
     p.send_signal(sig)
     _, err = p.communicate(timeout=120)
     assert running, f"the run ended before it could be stopped: {err}"
-    return p.returncode, gen, err
+    return p.returncode, _checkpoint_generation(folder), err
 
 
 @pytest.mark.slow
 def test_resume_after_sigkill_and_ctrl_c_ends_exactly_as_an_uninterrupted_run(tmp_path):
-    args = ["--algo", "neat", "--pop-size", "6", "--generations", "8", "--seed", "11",
+    gens = 12                     # enough that the signals land before the run's end
+    args = ["--algo", "neat", "--pop-size", "6", "--generations", str(gens), "--seed", "11",
             "--quiet"]
     ref_cmd, ref_kw = _cli(*args, "--out", "ref", cwd=tmp_path)
     ref = subprocess.Popen(ref_cmd, **ref_kw)                   # runs beside the others
     cmd, kw = _cli(*args, "--out", "cut", cwd=tmp_path)
     cut = tmp_path / "cut"
     rc, gen, _ = _start_and_stop(cmd, kw, cut, 2, signal.SIGKILL)
-    assert rc == -signal.SIGKILL and 2 <= gen < 8
+    assert rc == -signal.SIGKILL and 2 <= gen <= gens - 4
     # a row (and a torn one) written after the last checkpoint must be dropped on resume, and
     # so must a champion file and the temp file of an atomic write cut short
     (cut / "champions" / f"gen_{gen:04d}.json").write_text("{}")
@@ -293,9 +296,9 @@ def test_resume_after_sigkill_and_ctrl_c_ends_exactly_as_an_uninterrupted_run(tm
     with open(cut / "history.csv", "a") as f:
         f.write(",".join([str(gen)] + ["0.5"] * (len(HISTORY_COLUMNS) - 1)) + "\n" + "9,0.1")
     rcmd, rkw = _cli("--resume", "cut", "--quiet", cwd=tmp_path)
-    rc, gen2, err = _start_and_stop(rcmd, rkw, cut, gen + 2, signal.SIGINT)
+    rc, gen2, err = _start_and_stop(rcmd, rkw, cut, gen + 1, signal.SIGINT)
     assert rc == 130, err
-    assert _checkpoint_generation(cut) >= gen2 and len(_history(cut)) == _checkpoint_generation(cut)
+    assert gen < gen2 < gens and len(_history(cut)) == gen2
     done = subprocess.run([sys.executable, "-m", "evolution.run", "--resume", "cut"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
@@ -303,8 +306,8 @@ def test_resume_after_sigkill_and_ctrl_c_ends_exactly_as_an_uninterrupted_run(tm
     ref.communicate(timeout=240)
     assert ref.returncode == 0
     a, b = _history(tmp_path / "ref"), _history(cut)
-    assert len(a) == 8 and _untimed(a) == _untimed(b)
-    for name in ["champion.json"] + [f"champions/gen_{g:04d}.json" for g in range(8)]:
+    assert len(a) == gens and _untimed(a) == _untimed(b)
+    for name in ["champion.json"] + [f"champions/gen_{g:04d}.json" for g in range(gens)]:
         assert (tmp_path / "ref" / name).read_bytes() == (cut / name).read_bytes(), name
     assert not [p.name for p in cut.rglob(".*")]
     again = subprocess.run([sys.executable, "-m", "evolution.run", "--resume", "cut"],
