@@ -12,15 +12,7 @@ dictionaries:
 groups:
 - nf-paper
 - nw-paper
-seeds:
-- 0
-- 1
-- 2
-- 3
-- 4
-- 5
-- 6
-- 7
+seeds: 10
 generations: 50
 budget_steps: null
 pop_size: 50
