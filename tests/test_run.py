@@ -249,9 +249,16 @@ def test_an_optimiser_without_the_ask_tell_contract_is_a_one_line_error(tmp_path
     assert not out.exists()
 
 
+def _interactive_sigint():
+    """Ctrl-C as in a terminal: a suite started in the background (`pytest &`, a CI runner)
+    hands its children SIGINT ignored, and Python keeps an ignored SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _cli(*args, cwd):
-    return [sys.executable, "-m", "evolution.run", *args], dict(cwd=cwd, stdout=subprocess.PIPE,
-                                                               stderr=subprocess.PIPE, text=True)
+    return [sys.executable, "-m", "evolution.run", *args], dict(
+        cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=_interactive_sigint)
 
 
 def _checkpoint_generation(path):
