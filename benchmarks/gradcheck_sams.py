@@ -55,6 +55,7 @@ def main(argv=None) -> int:
                                        "rel_error": r["checks"][k]["rel_error"],
                                        "autodiff": r["checks"][k]["autodiff"],
                                        "kink_gap": r["checks"][k]["kink_gap"],
+                                       "scale_spread": r["checks"][k]["scale_spread"],
                                        "one_sided": r["checks"][k]["one_sided"]}
                                       for k in r["non_smooth"]]}
                 smooth = [c for k, c in enumerate(r["checks"]) if k not in r["non_smooth"]]
@@ -62,8 +63,8 @@ def main(argv=None) -> int:
                     c = max(smooth, key=lambda c: c["rel_error"])
                     row["worst_smooth_check"] = {
                         k: c.get(k) for k in ("kind", "voxel", "rel_error", "autodiff",
-                                              "finite_difference", "kink_gap", "h_used",
-                                              "one_sided")}
+                                              "finite_difference", "kink_gap", "scale_spread",
+                                              "h_used", "one_sided")}
                 print(json.dumps(row), flush=True)
                 if r["max_rel_error"] is not None:
                     worst = max(worst, r["max_rel_error"])

@@ -68,15 +68,15 @@ def seed_fem(cache, path, preset_name):
     --cache-dir is given), so that only the engines are computed."""
     try:
         data = json.loads(Path(path).read_text())
-        series = data["fem"]
-        if data["preset"] != preset_name:
-            raise SoftbotError(f"{path}: FE values of preset '{data['preset']}', not "
-                               f"'{preset_name}'")
-        for name, rows in series.items():
-            for r in rows:
-                cache.put(f"fem_{preset_name}_{name}_{r['element']}_{r['joins']}_n{r['n']}", r)
-    except (OSError, ValueError, KeyError, TypeError) as e:
+        preset, series = data["preset"], data["fem"]
+        keys = [(f"fem_{preset_name}_{name}_{r['element']}_{r['joins']}_n{r['n']}", r)
+                for name, rows in series.items() for r in rows]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise SoftbotError(f"cannot read FE values from {path}: {e}") from None
+    if preset != preset_name:
+        raise SoftbotError(f"{path}: FE values of preset '{preset}', not '{preset_name}'")
+    for key, r in keys:
+        cache.put(key, r)
 
 
 def fem_series(name, morph, preset, refinements, element, cache, cached_only=False,

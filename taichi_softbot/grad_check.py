@@ -154,7 +154,7 @@ def gradcheck(preset: Preset, morph: Morphology, phase: np.ndarray, rng: np.rand
             # the run's window: the drive is off for settle_time, on until total_time (s)
             "settle_time": preset.settle_time, "total_time": preset.total_time,
             "directions": directions, "voxels": len(idx[:voxels]),
-            # over the smooth checks (None if every check straddles a kink)
+            # over the smooth checks (None if no check is resolved)
             "max_rel_error": worst if len(kinks) < len(rows) else None,
             "max_rel_error_all": worst_all, "kink_tol": kink_tol,
             "smooth_checks": len(rows) - len(kinks), "non_smooth": kinks,
@@ -180,7 +180,8 @@ def add_arguments(ap, check: bool) -> None:
         ap.add_argument("--voxels", type=int, default=4, help="single-voxel checks")
         ap.add_argument("--h", type=float, default=1e-6, help="finite-difference step [cycles]")
         ap.add_argument("--kink-tol", type=float, default=KINK_TOL,
-                        help="relative one-sided gap that marks a check as straddling a kink")
+                        help="relative kink gap and scale spread above which a scale is not "
+                             "resolved")
         ap.add_argument("--out", default=None, help="also write a sensitivity map here")
     else:
         ap.add_argument("--out", required=True, help="output folder")
@@ -240,7 +241,7 @@ def gradcheck_command(args) -> int:
             print(f"  {r['kind']:9s}{where:14s} autodiff {r['autodiff']:+.9e}  "
                   f"central diff {r['finite_difference']:+.9e}  rel {r['rel_error']:.2e}"
                   + ("" if r["h_used"] == res["h"] or not r["smooth"]
-                     else "  (kink within h: h/10 used)")
+                     else "  (resolved at h/10)")
                   + ("" if r["smooth"] else f"  unresolved (kink gap {r['kink_gap']:.1e}, "
                                             f"scale spread {r['scale_spread']:.1e})"))
         worst = res["max_rel_error"]
