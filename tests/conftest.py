@@ -48,6 +48,26 @@ def small_file(small, tmp_path_factory):
 # kernels compile once in that process. These files build the same voxel_body gradient
 # engines (paper preset, the 6x3x3 `small` body, batches of 1 and 2, whole-run and 5-step
 # segments): one worker runs them all, and each adjoint engine compiles once.
+@pytest.fixture(scope="session")
+def gradient_preset():
+    """`physical` (mass_spring, whose adjoint compiles in about 2 s where voxel_body's takes
+    about 25 s in every process) cut to 200 steps, one actuation cycle: the physics of the
+    tests about where gradients are computed and what reaches the run store."""
+    from taichi_softbot.grad_check import preset_with_steps
+    from taichi_softbot.preset import load_preset
+    p = preset_with_steps(load_preset("physical"), 200)
+    return p.replace(name="physical-short", actuation_period=p.duration)
+
+
+@pytest.fixture(scope="session")
+def gradient_preset_file(gradient_preset, tmp_path_factory):
+    """gradient_preset as a preset file, for the command lines."""
+    import yaml
+    path = tmp_path_factory.mktemp("preset") / "physical-short.yaml"
+    path.write_text(yaml.safe_dump(gradient_preset.to_dict()))
+    return path
+
+
 SHARED_WORKER = {"test_budget.py", "test_determinism.py", "test_grad.py", "test_run.py"}
 # the groups that take longest (TEST_TIMES_LOG, docs/testing.md), longest first: they start
 # first and the short files fill the end, so that neither worker waits for the other

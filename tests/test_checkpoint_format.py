@@ -97,9 +97,11 @@ def test_only_allowlisted_classes_are_written_or_read(tmp_path):
 
 
 # -- every built-in optimiser, through the command line ---------------------------------------
-def _args(algo, small_file, out, generations):
+def _args(algo, small_file, out, generations, preset_file=None):
     a = ["--algo", algo, "--sams", str(small_file), "--seed", "4", "--generations",
          str(generations), "--out", str(out), "--quiet"]
+    if preset_file:
+        a += ["--preset", str(preset_file)]
     if algo != "gradient":
         a += ["--pop-size", "4"]
     if algo == "neat+gradient":
@@ -119,11 +121,13 @@ def _files(path):
 
 
 @pytest.mark.parametrize("algo", BUILTIN)
-def test_state_round_trips_and_a_resumed_run_ends_as_an_uninterrupted_one(algo, small_file,
-                                                                          tmp_path):
+def test_state_round_trips_and_a_resumed_run_ends_as_an_uninterrupted_one(
+        algo, small_file, gradient_preset_file, tmp_path):
     ref, cut = tmp_path / "ref", tmp_path / "cut"
-    assert main(_args(algo, small_file, ref, 4)) == 0
-    assert main(_args(algo, small_file, cut, 2)) == 0
+    # the gradient optimisers on the quick-to-compile short physical preset (conftest.py)
+    preset = gradient_preset_file if "gradient" in algo else None
+    assert main(_args(algo, small_file, ref, 4, preset)) == 0
+    assert main(_args(algo, small_file, cut, 2, preset)) == 0
     # the optimiser state read back writes the same file again (nothing lost or changed)
     data = (cut / "checkpoint.npz").read_bytes()
     live = {"run.rng": np.random.default_rng()}

@@ -226,7 +226,7 @@ def assert_close(a, b, path="", rtol=1e-9):
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", sorted(GRADIENT_RUNS))
 def test_gradient_optimisers_evaluate_on_the_workers_and_match_local(
-        shared, small_file, tmp_path, monkeypatch, algo):
+        shared, small_file, gradient_preset_file, tmp_path, monkeypatch, algo):
     """A gradient optimiser's run with --executor processes --workers 2 writes what the local
     run with the workers' thread count writes: bit for bit with kernels compiled without fast
     math (`gradient`: each run its own command), to rounding with fast math (the default: a
@@ -235,8 +235,8 @@ def test_gradient_optimisers_evaluate_on_the_workers_and_match_local(
     args, n_grad = GRADIENT_RUNS[algo]
     threads = shared["processes"].worker_threads
     assert shared["dask"].worker_threads(2) == threads
-    base = [*args, "--sams", str(small_file), "--seed", "3", "--threads", str(threads),
-            "--quiet"]
+    base = [*args, "--sams", str(small_file), "--preset", str(gradient_preset_file), "--seed", "3",
+            "--threads", str(threads), "--quiet"]
 
     def command(name, env, tag):
         """`python -m evolution.run` on executor `name`, as a user starts it; its outcome."""
@@ -271,7 +271,8 @@ def test_gradient_optimisers_evaluate_on_the_workers_and_match_local(
 
 
 @pytest.mark.slow
-def test_gradient_tasks_on_the_workers_equal_local_ones_to_rounding(shared, small_file):
+def test_gradient_tasks_on_the_workers_equal_local_ones_to_rounding(shared, small_file,
+                                                                   gradient_preset):
     """Gradient evaluations on the CPU: the fitness is bit for bit the same on every
     executor, split and thread count; the gradient bit for bit when the same task is evaluated
     again in a runtime, also after a gradient of another batch shape, and to rounding in a
@@ -281,10 +282,10 @@ def test_gradient_tasks_on_the_workers_equal_local_ones_to_rounding(shared, smal
     # 2 controllers: on 2 workers, slices of the one-pair shape that the gradient runs above
     # compiled there; here, a batch of 2 after one of 1
     task = EvaluationTask(np.random.default_rng(2).uniform(0, 1, (2, 1) + m.shape), [m],
-                          load_preset("paper"), need="values+grad")
+                          gradient_preset, need="values+grad")
     threads = shared["processes"].worker_threads            # of every worker here
     other_task = EvaluationTask(np.random.default_rng(5).uniform(0, 1, (1, 1) + m.shape), [m],
-                                load_preset("paper"), need="values+grad")
+                                gradient_preset, need="values+grad")
     with make_executor("local", threads=threads) as local:
         whole = local.evaluate(task)                        # 1 batch of 2
         local.evaluate(other_task)                          # fields of another shape

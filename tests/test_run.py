@@ -116,16 +116,17 @@ def _small_pair():
 
 
 @pytest.mark.slow
-def test_a_gradient_task_is_the_mean_over_morphologies_of_value_and_grad(rng):
+def test_a_gradient_task_is_the_mean_over_morphologies_of_value_and_grad(rng, gradient_preset):
     """values+grad: fitness = mean pair fitness, gradient = pair gradients / M, steps = M x
     the runner's sweep per pair; non-finite phases fail that controller alone."""
     from evolution.evaluate import gradient_sweep_steps, run_task
     from taichi_softbot import grad
     a, b = _small_pair()
-    task = EvaluationTask(rng.uniform(0, 1, (1, 2) + a.shape), [a, b], load_preset("paper"),
+    task = EvaluationTask(rng.uniform(0, 1, (1, 2) + a.shape), [a, b], gradient_preset,
                           "dz", "mean", "values+grad")
     res = run_task(task)
-    fit, g, runner = grad.value_and_grad("paper", [a, b], task.phases[0], return_runner=True)
+    fit, g, runner = grad.value_and_grad(gradient_preset.replace(metric="dz"), [a, b],
+                                         task.phases[0], return_runner=True)
     np.testing.assert_array_equal(res.pair_fitness[0], fit)
     np.testing.assert_array_equal(res.fitness, [fit.mean()])
     np.testing.assert_array_equal(res.grad[0], g / 2)
