@@ -84,7 +84,7 @@ def slim_champion(data: bytes) -> bytes:
         raise ExportError("not a champion JSON (expected an object)")
     if "phases" in rec:
         rec["phases"] = None
-        rec["phases_omitted"] = "decode the genome (python -m evolution.transfer)"
+        rec["phases_omitted"] = "decode the genome (python -m evolution.rephase RUN_DIR --out DIR)"
     return json.dumps(rec, allow_nan=False).encode() + b"\n"
 
 

@@ -56,6 +56,9 @@ def locate(target) -> tuple[dict, Path, Path | None]:
         rec = json.loads(champ.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ShowError(f"{champ}: not a champion JSON ({type(exc).__name__})") from None
+    if isinstance(rec, dict) and rec.get("phases") is None and "phases_omitted" in rec:
+        raise ShowError(f"{champ}: an exported champion without its phases; decode them with "
+                        f"`python -m evolution.rephase RUN_DIR --out DIR`, then show DIR")
     if not isinstance(rec, dict) or not isinstance(rec.get("phases"), dict) or not rec["phases"]:
         raise ShowError(f"{champ}: not a champion JSON (no 'phases' per morphology)")
     return rec, champ, run
