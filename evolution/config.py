@@ -188,7 +188,7 @@ def resolve_config(data: dict) -> ResolvedRun:
         raise ConfigError("a run configuration must be a mapping of sections")
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
-        raise ConfigError(f"unknown section '{unknown[0]}'; allowed: {', '.join(SECTIONS)}")
+        raise ConfigError(f"unknown section {unknown[0]!r}; allowed: {', '.join(SECTIONS)}")
     for s in SECTIONS:
         if data.get(s) is not None and not isinstance(data[s], dict):
             raise ConfigError(f"section '{s}' must be a mapping, got {data[s]!r}")

@@ -52,13 +52,15 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", help="a run folder (champion.json and config.yaml)")
     ap.add_argument("--out", required=True, help="folder to write champion.json and config.yaml")
+    ap.add_argument("--quiet", action="store_true", help="no line on success")
     a = ap.parse_args(argv)
     try:
         path = rephase(Path(a.run), Path(a.out))
     except SoftbotError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {path}", file=sys.stderr)
+    if not a.quiet:
+        print(f"wrote {path}", file=sys.stderr)
     return 0
 
 

@@ -78,6 +78,8 @@ class Champion:
             store = RunStore(folder)
             self.resolved = resolve_config(store.read_config())
             self.champ = json.loads((folder / "champion.json").read_text())
+            if not isinstance(self.champ, dict):
+                raise ConfigError("champion.json is not a JSON object")
             # the generator only seeds a fresh population; decoding uses none of it
             self.optimizer = self.resolved.make_optimizer(np.random.default_rng(0))
             self.genome = champion_genome(self.champ, self.optimizer)

@@ -5,6 +5,11 @@ import argparse
 class SoftbotError(Exception):
     """Base of every error caused by user input (files, configs, names); never a bug."""
 
+    def __str__(self) -> str:
+        # one line whatever the message quotes (a YAML key "\r", a parser's message)
+        text = super().__str__()
+        return " ".join(text.split()) if "\n" in text or "\r" in text else text
+
 
 class MorphologyError(SoftbotError):
     """A morphology file or array that cannot be simulated (names the file and the problem)."""

@@ -690,3 +690,47 @@ def test_checkpoint_values(monkeypatch, run_folder, data):
         if call(run.main, ["--resume", str(folder), "--generations", "3", "--quiet"],
                 done_ok=True) == 2:
             assert _snapshot(folder) == before
+
+
+def _fuzzed_run_copy(paths, run_folder, data, which):
+    """A copy of the tiny run with one of its files drawn (or left valid)."""
+    folder = paths.root / "run"
+    shutil.copytree(run_folder, folder)
+    target = folder / which
+    if which == "config.yaml":
+        target.write_bytes(data.draw(texts_of(yaml.safe_load(target.read_text()))))
+    elif which == "champion.json":
+        target.write_bytes(data.draw(texts_of(json.loads(target.read_text()))))
+    elif which == "no_champion":
+        (folder / "champion.json").unlink()
+    return folder
+
+
+@FUZZ
+@given(data=st.data(), which=st.sampled_from(["config.yaml", "champion.json", "no_champion",
+                                              "valid"]),
+       out=path_kinds(st.binary(max_size=5)))
+def test_rephase(run_folder, data, which, out):
+    """python -m evolution.rephase of a fuzzed run folder into any kind of destination: the
+    decoded champion, or one line."""
+    from evolution import rephase
+    with scratch() as paths:
+        folder = _fuzzed_run_copy(paths, run_folder, data, which)
+        dest = paths.make(*out, suffix="")
+        if call(rephase.main, [str(folder), "--out", dest, "--quiet"], paths,
+                done_ok=True) == 0:
+            assert json.loads((Path(dest) / "champion.json").read_text())["phases"]
+
+
+@FUZZ
+@given(data=st.data(), which=st.sampled_from(["config.yaml", "champion.json", "no_champion",
+                                              "valid"]),
+       sets=st.sampled_from(["authors", "other", "nope", "", "authors,,heldout"]),
+       preset=st.none() | st.sampled_from(["paper", "nope"]))
+def test_transfer(no_simulation, run_folder, data, which, sets, preset):
+    """python -m evolution.transfer of a fuzzed run folder: simulated (stubbed), or one line."""
+    from evolution import transfer
+    with scratch() as paths:
+        folder = _fuzzed_run_copy(paths, run_folder, data, which)
+        argv = [str(folder), "--sets", sets, "--quiet"] + (["--preset", preset] if preset else [])
+        call(transfer.main, argv, paths, done_ok=True)
