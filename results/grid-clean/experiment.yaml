@@ -15,6 +15,11 @@ groups:
 seeds:
 - 0
 - 1
+- 2
+- 3
+- 4
+- 5
+- 6
 generations: 50
 budget_steps: null
 pop_size: 50
