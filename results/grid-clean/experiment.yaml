@@ -20,6 +20,7 @@ seeds:
 - 4
 - 5
 - 6
+- 7
 generations: 50
 budget_steps: null
 pop_size: 50
