@@ -21,6 +21,7 @@ seeds:
 - 5
 - 6
 - 7
+- 8
 generations: 50
 budget_steps: null
 pop_size: 50
