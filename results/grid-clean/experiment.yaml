@@ -12,16 +12,7 @@ dictionaries:
 groups:
 - nf-clean
 - nw-clean
-seeds:
-- 0
-- 1
-- 2
-- 3
-- 4
-- 5
-- 6
-- 7
-- 8
+seeds: 10
 generations: 50
 budget_steps: null
 pop_size: 50
