@@ -12,7 +12,7 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 import yaml
 
-from .errors import ConfigError, one_line
+from .errors import ConfigError
 
 
 def load_yaml(path, err=ConfigError) -> dict:
@@ -26,8 +26,7 @@ def load_yaml(path, err=ConfigError) -> dict:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark else ""
-        what = getattr(exc, "problem", None) or exc      # a ReaderError has no `problem`
-        raise err(f"{path}: malformed YAML{at}: {one_line(what)}") from None
+        raise err(f"{path}: malformed YAML{at}: {getattr(exc, 'problem', exc)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -43,11 +43,6 @@ def small_file(small, tmp_path_factory):
     return path
 
 
-
-# Each test file runs on one xdist worker (`--dist loadgroup`, pyproject.toml), so that its
-# kernels compile once in that process. These files build the same voxel_body gradient
-# engines (paper preset, the 6x3x3 `small` body, batches of 1 and 2, whole-run and 5-step
-# segments): one worker runs them all, and each adjoint engine compiles once.
 @pytest.fixture(scope="session")
 def gradient_preset():
     """`physical` (mass_spring, whose adjoint compiles in about 2 s where voxel_body's takes
@@ -68,6 +63,10 @@ def gradient_preset_file(gradient_preset, tmp_path_factory):
     return path
 
 
+# Each test file runs on one xdist worker (`--dist loadgroup`, pyproject.toml), so that its
+# kernels compile once in that process. These files build the same voxel_body gradient
+# engines (paper preset, the 6x3x3 `small` body, batches of 1 and 2, whole-run and 5-step
+# segments): one worker runs them all, and each adjoint engine compiles once.
 SHARED_WORKER = {"test_budget.py", "test_determinism.py", "test_grad.py", "test_run.py"}
 # the groups that take longest (TEST_TIMES_LOG, docs/testing.md), longest first: they start
 # first and the short files fill the end, so that neither worker waits for the other

@@ -1,10 +1,9 @@
 """evolution.rephase: an exported champion's phases decoded again equal the run's own."""
 import json
+import shutil
 
 import numpy as np
 import pytest
-
-import shutil
 
 from evolution.export import slim_champion
 from evolution.rephase import main as rephase_main
