@@ -11,6 +11,7 @@ dt, and dt with dt / 2 at each n, pair by pair.
     python benchmarks/convergence.py --configs physical:1:1 physical:1:0.5 --out runs.jsonl
     python benchmarks/convergence.py --report runs.jsonl --json   # changes of what was run
     python benchmarks/convergence.py --linear 1,2,3 --fields 1    # the linearised lattice
+    python benchmarks/convergence.py --fem 1,2,3                  # its FE reference
 
 A configuration is PRESET:N:DT_FACTOR (N ignored by voxel_body presets). --pairs K runs only
 the first K pairs (SAM-major), --duration S overrides the preset's duration (then the JSON
@@ -101,6 +102,33 @@ def run_linear(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors") -> 
     return rows
 
 
+def run_fem(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors",
+            poisson_ratio=None) -> list:
+    """The FE reference of the same pairs' z_amplitude (validation/cases.py fem_z_amplitudes:
+    the linear elastic body's steady undamped response to its drive) at n elements per voxel
+    edge; the fields of one SAM share its model. poisson_ratio overrides the preset's nu."""
+    from taichi_softbot import load_preset
+    from taichi_softbot.validation.cases import fem_z_amplitudes
+    base = load_preset("physical")
+    if poisson_ratio is not None:
+        base = base.replace(poisson_ratio=float(poisson_ratio))
+    morphs, phases, names = _pairs(seed, n_fields, body)
+    if pairs:
+        morphs, phases, names = morphs[:pairs], phases[:pairs], names[:pairs]
+    rows = []
+    for n in ns:
+        for sam in dict.fromkeys(m.name for m in morphs):
+            idx = [i for i, m in enumerate(morphs) if m.name == sam]
+            r = fem_z_amplitudes(morphs[idx[0]], [phases[i] for i in idx], base, int(n))
+            for i, za in zip(idx, r["z_amplitude"]):
+                rows.append({"pair": names[i], "fem_n": int(n), "dofs": r["dofs"],
+                             "poisson_ratio": float(base.poisson_ratio),
+                             "z_amplitude_fem": float(za), "sam_wall_s": r["seconds"],
+                             "load": list(os.getloadavg())})
+                print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+    return rows
+
+
 def _rel(a, b):
     a, b = np.asarray(a), np.asarray(b)
     k = min(len(a), len(b))
@@ -144,7 +172,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--linear", metavar="NS", help="comma-separated n: the linearised lattice's "
                     "z_amplitude and sag instead of engine runs (validation/lattice_linear.py)")
+    ap.add_argument("--fem", metavar="NS", help="comma-separated n: the FE reference's "
+                    "z_amplitude of the same pairs (validation/cases.py fem_z_amplitudes)")
+    ap.add_argument("--poisson-ratio", type=float, metavar="NU",
+                    help="with --fem: the material's nu (default the preset's; the lattice has "
+                         "1/4 whatever is set)")
     a = ap.parse_args(argv)
+    if a.fem:
+        rows = run_fem([int(v) for v in a.fem.split(",")], a.seed, a.fields, a.pairs, a.body,
+                       a.poisson_ratio)
+        print(json.dumps({"fem": rows}, indent=1))
+        return {"fem": rows}
     if a.linear:
         rows = run_linear([int(v) for v in a.linear.split(",")], a.seed, a.fields, a.pairs,
                           a.body)

@@ -1,19 +1,26 @@
 """The engines against the finite-element reference (taichi_softbot.validation, scikit-fem).
 
-    python benchmarks/validate_fem.py --json                    # every case, both engines
+    python benchmarks/validate_fem.py --json                    # every case, mass_spring and mpm
     python benchmarks/validate_fem.py --quick --json            # catheter_2 and the two blocks
     python benchmarks/validate_fem.py --cases block,catheter_2 --engines mass_spring
+    python benchmarks/validate_fem.py --engines lattice_linear --nodes-per-edge 1,2,3
+    python benchmarks/validate_fem.py --engines lattice_linear --poisson-ratio 0.25
     python benchmarks/validate_fem.py --engines none --cache-dir C   # FE only, into a cache
     python benchmarks/validate_fem.py --no-fem --cache-dir C         # engines only
     python benchmarks/validate_fem.py --cases catheter_2 --engines mass_spring --lattice-joins all
 
 Prints one JSON object {"cases": [{"morphology", "preset", "engine", "quantity", "project",
 "fem", "rel_error", "fem_previous", "fem_change", ...}], "fem": ..., "cost": ...} in SI units
-(m, Hz). The FE values are serendipity (20-node) hexahedra at n = 1 and 2 elements per voxel
-edge (`--refinements`), voxels joined across shared faces only (`--joins face`; voxels that
-touch only along an edge or at a corner are not joined, docs/validation.md); "fem" is the
-finest, "fem_previous" the one before, "fem_change" their relative difference. With --cache-dir every FE result and every engine value is kept
-as a file there and reused, so separate processes can fill it and a last run assembles it.
+(m, Hz). The FE values are serendipity (20-node) hexahedra at n = 1, 2, 3 elements per voxel
+edge in turn (`--refinements`), each case refined until its quantities change by less than
+1% (`--until`); voxels joined across shared faces only (`--joins face`; voxels that touch
+only along an edge or at a corner are not joined, docs/validation.md); "fem" is the finest,
+"fem_previous" the one before, "fem_change" their relative difference. `lattice_linear` is
+the mass_spring lattice linearised at rest (validation/lattice_linear.py), which gives the
+engine's values to 0.3% in seconds to minutes at any `--nodes-per-edge`. `--poisson-ratio`
+sets the material's nu for the FE model and MPM (the lattice has 1/4 whatever is set). With
+--cache-dir every FE result and every engine value is kept as a file there and reused, so
+separate processes can fill it and a last run assembles it.
 """
 import argparse
 import json
@@ -30,7 +37,9 @@ from taichi_softbot.errors import SoftbotError  # noqa: E402
 from taichi_softbot.validation.cases import (QUANTITIES, fem_quantities,  # noqa: E402
                                              project_quantities, reference_morphologies)
 
-ENGINES = ("mass_spring", "mpm")
+# "lattice_linear": the mass_spring lattice linearised at rest (validation/lattice_linear.py),
+# the engine's own springs and masses solved directly, at any nodes_per_edge in minutes
+ENGINES = ("mass_spring", "mpm", "lattice_linear")
 
 
 def log(msg):
@@ -63,27 +72,59 @@ class Cache:
         return value
 
 
-def seed_fem(cache, path, preset_name):
+def fem_key(preset, name, element, joins, n):
+    """Cache name of one FE result: preset, case, element, joins, refinement and, where it is
+    not the preset file's, the Poisson ratio."""
+    key = f"fem_{preset.name}_{name}_{element}_{joins}_n{n}"
+    nu = float(preset.poisson_ratio)
+    return key if nu == float(load_preset(preset.name).poisson_ratio) else key + f"_nu{nu:g}"
+
+
+def seed_fem(cache, path, preset):
     """Put the FE series of an earlier run's JSON output in `cache` (a memory cache when no
     --cache-dir is given), so that only the engines are computed."""
     try:
         data = json.loads(Path(path).read_text())
-        preset, series = data["preset"], data["fem"]
-        keys = [(f"fem_{preset_name}_{name}_{r['element']}_{r['joins']}_n{r['n']}", r)
+        name_, series = data["preset"], data["fem"]
+        nu = float(data.get("poisson_ratio", load_preset(name_).poisson_ratio))
+        keys = [(fem_key(preset.replace(poisson_ratio=nu), name, r["element"], r["joins"],
+                         r["n"]), r)
                 for name, rows in series.items() for r in rows]
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise SoftbotError(f"cannot read FE values from {path}: {e}") from None
-    if preset != preset_name:
-        raise SoftbotError(f"{path}: FE values of preset '{preset}', not '{preset_name}'")
+    if name_ != preset.name:
+        raise SoftbotError(f"{path}: FE values of preset '{name_}', not '{preset.name}'")
+    if nu != float(preset.poisson_ratio):
+        raise SoftbotError(f"{path}: FE values at Poisson ratio {nu:g}, not "
+                           f"{float(preset.poisson_ratio):g}")
     for key, r in keys:
         cache.put(key, r)
 
 
+def fem_change(fine, coarse) -> float:
+    """Largest relative change of the quantities (each actuated tip by its largest component)
+    from one refinement to the next."""
+    out = 0.0
+    for q in QUANTITIES:
+        if q in fine and q in coarse:
+            if q == "actuated_tip":
+                c = max(range(3), key=lambda i: abs(fine[q][i]))
+                f, p = fine[q][c], coarse[q][c]
+            else:
+                f, p = fine[q], coarse[q]
+            out = max(out, abs(f / p - 1.0))
+    return out
+
+
 def fem_series(name, morph, preset, refinements, element, cache, cached_only=False,
-               joins="face"):
+               joins="face", until=None):
+    """The FE results of one case at each refinement in turn, stopping after the first whose
+    quantities changed by less than `until` (relative) from the one before."""
     out = []
     for n in refinements:
-        key = f"fem_{preset.name}_{name}_{element}_{joins}_n{n}"
+        if until is not None and len(out) > 1 and fem_change(out[-1], out[-2]) < until:
+            break
+        key = fem_key(preset, name, element, joins, n)
         r = cache.get(key)
         if r is None and cached_only:
             continue
@@ -99,13 +140,40 @@ def project_tag(preset, engine):
     """Cache name of an engine's values: the preset's, and the lattice's joins where they are
     not the default face joins."""
     tag = f"{preset.name}_{engine}"
-    return tag + "_joins-all" if engine == "mass_spring" and preset.joins == "all" else tag
+    if engine in ("mass_spring", "lattice_linear") and preset.joins == "all":
+        tag += "_joins-all"
+    if engine in ("mass_spring", "lattice_linear") and int(preset.nodes_per_edge) != 1:
+        tag += f"_n{int(preset.nodes_per_edge)}"
+    nu = float(preset.poisson_ratio)
+    if engine == "mpm" and nu != float(load_preset(preset.name).poisson_ratio):
+        tag += f"_nu{nu:g}"     # the lattice has 1/4 whatever is set; MPM uses it
+    return tag
+
+
+def linear_values(morphs, preset, cache, cached_only=False):
+    """The linearised lattice's values per morphology (one solve set per morphology)."""
+    from taichi_softbot.validation.lattice_linear import linear_quantities
+
+    vals, cost = {}, {}
+    tag = project_tag(preset, "lattice_linear")
+    for k, m in morphs.items():
+        r = cache.get(f"project_{tag}_{k}")
+        if r is None and not cached_only:
+            log(f"lattice_linear n={preset.nodes_per_edge} {k} ...")
+            r = cache.put(f"project_{tag}_{k}", linear_quantities(m, preset))
+            log(f"lattice_linear {k}: {r['dofs']} DOFs, {r['seconds']:.0f} s")
+        vals[k] = r or {}
+        if r:
+            cost[k] = {"dofs": r["dofs"], "wall_s": r["seconds"]}
+    return vals, cost
 
 
 def project_values(morphs, preset, engine, cache, cached_only=False):
     """Engine values per morphology and quantity, batched over the morphologies not cached."""
     vals = {k: {} for k in morphs}
     cost = {}
+    if engine == "lattice_linear":
+        return linear_values(morphs, preset, cache, cached_only)
     tag = project_tag(preset, engine)
     for q in QUANTITIES:
         todo = {}
@@ -140,6 +208,24 @@ def rel(a, b):
     return None if a is None or b is None or b == 0 else a / b - 1.0
 
 
+def extrapolate(values, ns):
+    """Richardson extrapolation of the last three refinements: the observed order p of
+    v(n) = v_inf + C n^-p and v_inf, or (None, None) where the changes do not shrink
+    monotonically (no order to observe)."""
+    from scipy.optimize import brentq
+
+    (v1, v2, v3), (n1, n2, n3) = values[-3:], ns[-3:]
+    if v2 == v3 or (v1 - v2) * (v2 - v3) <= 0:
+        return None, None
+    r = (v1 - v2) / (v2 - v3)
+    f = lambda p: (n1 ** -p - n2 ** -p) / (n2 ** -p - n3 ** -p) - r  # noqa: E731
+    if f(0.1) * f(10.0) > 0:
+        return None, None
+    p = brentq(f, 0.1, 10.0)
+    C = (v1 - v2) / (n1 ** -p - n2 ** -p)
+    return float(p), float(v3 - C * n3 ** -p)
+
+
 def cases_of(name, series, proj, preset, engine):
     if not series:
         return []
@@ -148,7 +234,10 @@ def cases_of(name, series, proj, preset, engine):
     for q in QUANTITIES:
         if q not in fine:
             continue
-        row = {"morphology": name, "preset": preset.name, "engine": engine, "quantity": q}
+        row = {"morphology": name, "preset": preset.name, "engine": engine, "quantity": q,
+               "poisson_ratio": float(preset.poisson_ratio)}
+        if engine in ("mass_spring", "lattice_linear"):
+            row["nodes_per_edge"] = int(preset.nodes_per_edge)
         if q == "actuated_tip":
             comp = max(range(3), key=lambda i: abs(fine[q][i]))
             f, fp = fine[q][comp], prev[q][comp] if prev else None
@@ -159,6 +248,11 @@ def cases_of(name, series, proj, preset, engine):
             f, fp, p = fine[q], prev[q] if prev else None, proj.get(q)
         row.update(project=p, fem=f, rel_error=rel(p, f), fem_previous=fp,
                    fem_change=rel(f, fp), fem_n=fine["n"], fem_element=fine["element"])
+        if len(series) >= 3:
+            vals = [r[q][comp] if q == "actuated_tip" else r[q] for r in series]
+            order, limit = extrapolate(vals, [r["n"] for r in series])
+            row.update(fem_order=order, fem_extrapolated=limit,
+                       fem_extrapolated_error=rel(f, limit))
         rows.append(row)
     return rows
 
@@ -168,11 +262,16 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true", help="print the JSON object only")
     ap.add_argument("--quick", action="store_true", help="catheter_2 and the two blocks")
     ap.add_argument("--cases", help="comma-separated morphology names (see --list)")
-    ap.add_argument("--engines", default=",".join(ENGINES),
-                    help="comma-separated engines, or 'none' (default mass_spring,mpm)")
+    ap.add_argument("--engines", default="mass_spring,mpm",
+                    help="comma-separated engines (mass_spring, mpm, lattice_linear), or 'none' "
+                         "(default mass_spring,mpm)")
     ap.add_argument("--preset", default="physical")
     ap.add_argument("--no-fem", action="store_true", help="engine values only")
-    ap.add_argument("--refinements", default="1,2", help="FE elements per voxel edge")
+    ap.add_argument("--refinements", default="1,2,3",
+                    help="FE elements per voxel edge, tried in turn (default 1,2,3)")
+    ap.add_argument("--until", type=float, default=0.01, metavar="CHANGE",
+                    help="stop refining a case once its quantities change by less than this "
+                         "from the refinement before (default 0.01; 0: every refinement)")
     ap.add_argument("--element", default="hexs2", help="hex1, hex2 or hexs2")
     ap.add_argument("--joins", default="face", choices=("face", "all"),
                     help="FE voxels joined across shared faces only (default) or at every "
@@ -181,6 +280,11 @@ def main(argv=None):
     ap.add_argument("--lattice-joins", choices=("face", "all"),
                     help="the mass_spring lattice's joins (default: the preset's; 'all' is the "
                          "corner-node lattice, which joins edge and corner contacts)")
+    ap.add_argument("--poisson-ratio", type=float, metavar="NU",
+                    help="the material's Poisson ratio for the FE model and MPM (default: the "
+                         "preset's; the mass_spring lattice has 1/4 whatever is set)")
+    ap.add_argument("--nodes-per-edge", metavar="NS",
+                    help="the lattices' refinements, comma-separated (default: the preset's)")
     ap.add_argument("--cache-dir", help="keep and reuse every result as files here")
     ap.add_argument("--cached-only", action="store_true",
                     help="with --cache-dir: report what is cached, compute nothing")
@@ -209,26 +313,47 @@ def main(argv=None):
         preset = load_preset(args.preset)
         if args.lattice_joins:
             preset = preset.replace(joins=args.lattice_joins)
+        if args.poisson_ratio is not None:
+            if not 0.0 <= args.poisson_ratio < 0.5:
+                raise SoftbotError(f"--poisson-ratio must lie in [0, 0.5), not "
+                                   f"{args.poisson_ratio}")
+            preset = preset.replace(poisson_ratio=args.poisson_ratio)
+        ns = [int(preset.nodes_per_edge)]
+        if args.nodes_per_edge is not None:
+            try:
+                ns = [int(v) for v in args.nodes_per_edge.split(",")]
+            except ValueError:
+                ns = [0]
+            if not ns or min(ns) < 1:
+                raise SoftbotError(f"--nodes-per-edge takes comma-separated integers >= 1, "
+                                   f"not {args.nodes_per_edge!r}")
+        # (engine, its preset): the lattices at every n asked for, MPM once
+        runs = [(e, preset.replace(nodes_per_edge=n)) for e in engines
+                for n in (ns if e in ("mass_spring", "lattice_linear") else ns[:1])]
         cache = Cache(args.cache_dir)
         if args.fem_from:
-            seed_fem(cache, args.fem_from, preset.name)
+            seed_fem(cache, args.fem_from, preset)
         t0 = time.perf_counter()
         out = {"preset": preset.name, "fem_element": args.element, "fem_joins": args.joins,
                "lattice_joins": preset.joins,
-               "refinements": refinements,
+               "nodes_per_edge": ns,
+               "poisson_ratio": float(preset.poisson_ratio),
+               "refinements": refinements, "until": args.until,
                "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                "load_average_start": os.getloadavg(), "command": " ".join(sys.argv),
                "cases": [], "fem": {}, "project": {}, "cost": {}}
         proj = {}
-        for e in engines:
-            proj[e], out["cost"][e] = project_values(morphs, preset, e, cache, args.cached_only)
-            out["project"][e] = proj[e]
+        for e, p in runs:
+            key = e if len(ns) == 1 or e == "mpm" else f"{e}_n{p.nodes_per_edge}"
+            proj[key], out["cost"][key] = project_values(morphs, p, e, cache, args.cached_only)
+            out["project"][key] = proj[key]
         if not args.no_fem:
             for k, m in morphs.items():
                 out["fem"][k] = fem_series(k, m, preset, refinements, args.element, cache,
-                                           args.cached_only, args.joins)
-                for e in engines:
-                    out["cases"] += cases_of(k, out["fem"][k], proj[e][k], preset, e)
+                                           args.cached_only, args.joins,
+                                           args.until or None)
+                for (e, p), key in zip(runs, proj):
+                    out["cases"] += cases_of(k, out["fem"][k], proj[key][k], p, e)
         out["wall_s"] = time.perf_counter() - t0
         out["load_average_end"] = os.getloadavg()
     except SoftbotError as e:
@@ -236,7 +361,8 @@ def main(argv=None):
         return 2
     if not args.json:
         for c in out["cases"]:
-            print(f"{c['morphology']:>20} {c['engine']:>11} {c['quantity']:>12} "
+            n = f" n={c['nodes_per_edge']}" if "nodes_per_edge" in c else ""
+            print(f"{c['morphology']:>20} {c['engine'] + n:>16} {c['quantity']:>12} "
                   f"project {fmt(c['project'])} fem {fmt(c['fem'])} err "
                   f"{pct(c['rel_error'])} (fem change {pct(c['fem_change'])})", file=sys.stderr)
     print(json.dumps(out))

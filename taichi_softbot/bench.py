@@ -73,11 +73,11 @@ def run_bench(arch: str = "cpu", quick: bool = False, repeats: int = 3,
     return out
 
 
-def refinement_cost(arch: str = "cpu", steps: int = 200) -> dict:
+def refinement_cost(arch: str = "cpu", steps: int = 200, ns=(1, 2), batch: int = 1) -> dict:
     """Wall seconds per simulated second of the physical preset on one authors' SAM
-    (catheter_2, B = 1) at nodes_per_edge 1, 2 and the preset's default: the cost of the
-    default refinement against n = 1 (per step: n^3 nodes; steps: dt ~ 1/n, or 1/n^2 where the
-    material dashpots set it)."""
+    (catheter_2, `batch` copies) at nodes_per_edge `ns` and the preset's default: the cost of
+    the default refinement against n = 1 (per step: n^3 nodes; steps: dt ~ 1/n, or 1/n^2 where
+    the material dashpots set it)."""
     from .library import load_set
     from .preset import load_preset
     from .simulator import Simulator
@@ -85,18 +85,20 @@ def refinement_cost(arch: str = "cpu", steps: int = 200) -> dict:
     m = load_set("authors")[1]
     physical = load_preset("physical")
     default = int(physical.nodes_per_edge)
-    phases = np.full((1,) + m.shape, 0.25)
+    phases = np.full((batch,) + m.shape, 0.25)
     per = {}
-    for n in sorted({1, 2, default}):
+    for n in sorted({1, default, *ns}):
         p = physical.replace(nodes_per_edge=n, settle_time=0.0)
         dt = Simulator(p, arch=arch).time_step([m])
         p = p.replace(duration=dt * (steps - 1))
-        wall, res = _timed(Simulator(p, arch=arch), [m], phases, 1)
+        wall, res = _timed(Simulator(p, arch=arch), [m] * batch, phases, 1)
         per[str(n)] = {"dt": dt, "steps": res.steps, "wall_s": wall,
                        "wall_s_per_simulated_s": wall / (res.steps * dt)}
-    return {"morphology": m.name, "default_nodes_per_edge": default, "per_n": per,
-            "default_vs_n1": per[str(default)]["wall_s_per_simulated_s"]
-            / per["1"]["wall_s_per_simulated_s"]}
+    return {"morphology": m.name, "batch": batch, "default_nodes_per_edge": default,
+            "per_n": per, "default_vs_n1": per[str(default)]["wall_s_per_simulated_s"]
+            / per["1"]["wall_s_per_simulated_s"],
+            "vs_n1": {n: v["wall_s_per_simulated_s"] / per["1"]["wall_s_per_simulated_s"]
+                      for n, v in per.items()}}
 
 
 def format_bench(res: dict) -> str:

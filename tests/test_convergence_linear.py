@@ -9,7 +9,7 @@ import pytest
 from taichi_softbot import Morphology, load_preset
 from taichi_softbot.materials import ACTIVE, PASSIVE
 from taichi_softbot.validation.cases import project_quantities
-from taichi_softbot.validation.lattice_linear import linear_lattice
+from taichi_softbot.validation.lattice_linear import linear_lattice, linear_quantities
 
 P = load_preset("physical")
 
@@ -37,3 +37,46 @@ def test_periodic_response_tends_to_the_static_one_and_damping_is_second_order()
     tau = P.material_viscosity / P.youngs_modulus
     assert undamped > static                               # below resonance: amplified
     assert damped < undamped and abs(damped / undamped - 1) < 2 * (w * tau) ** 2
+
+
+def test_linear_quantities_are_the_engines_at_n1():
+    """The validation quantities of the linearised lattice (validation/lattice_linear.py) are the
+    engine's own: actuated tip and first z-bending mode from its time-stepped runs."""
+    m = bimorph()
+    lin = linear_quantities(m, P)
+    proj, _ = project_quantities({"b": m}, P, "mass_spring",
+                                 quantities=("actuated_tip", "mode1_hz"))
+    assert np.allclose(lin["actuated_tip"], proj["b"]["actuated_tip"], rtol=0,
+                       atol=5e-3 * np.abs(lin["actuated_tip"]).max())
+    assert lin["mode1_hz"] == pytest.approx(proj["b"]["mode1_hz"], rel=5e-3)
+
+
+def test_iterative_solvers_equal_the_direct_one(monkeypatch):
+    """Above DIRECT_DOFS the static loads are solved by AMG-preconditioned CG and the modes by
+    LOBPCG: on a body small enough for the LU they must give the LU's answers."""
+    from taichi_softbot.validation import lattice_linear
+
+    m = bimorph()
+    direct = linear_quantities(m, P)
+    monkeypatch.setattr(lattice_linear, "DIRECT_DOFS", 0)
+    iterative = linear_quantities(m, P)
+    assert iterative["cg_iterations"], "the iterative path was not taken"
+    assert iterative["sag_z"] == pytest.approx(direct["sag_z"], rel=1e-8)
+    assert np.allclose(iterative["actuated_tip"], direct["actuated_tip"], rtol=1e-8, atol=1e-14)
+    assert iterative["mode1_hz"] == pytest.approx(direct["mode1_hz"], rel=1e-8)
+
+
+@pytest.mark.slow
+def test_refined_lattice_bends_like_a_continuum_of_poisson_ratio_one_quarter():
+    """A lattice of central springs on a cubic grid has Poisson's ratio 1/4 whatever is set
+    (docs/engine-mass-spring.md). The actuated bend of the refined lattice (n = 3) must therefore
+    converge to the FE continuum with nu = 1/4, not to the preset's nu = 0.35: the isotropic
+    eigenstrain's stress E a / (1 - 2 nu) bends a bimorph more at the larger nu."""
+    from taichi_softbot.validation.cases import fem_quantities
+
+    m = bimorph()
+    lat = linear_quantities(m, P.replace(nodes_per_edge=3))["actuated_tip"][2]
+    fe = {nu: fem_quantities(m, P.replace(poisson_ratio=nu), 2)["actuated_tip"][2]
+          for nu in (0.25, 0.35)}
+    assert abs(lat / fe[0.25] - 1) < 0.02              # measured -1.2%
+    assert lat / fe[0.35] - 1 < -0.03                  # measured -4.6%

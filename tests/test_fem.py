@@ -86,6 +86,47 @@ def test_clamped_heated_bar_elongates_by_the_strain():
     assert np.abs(tip[1:]).max() < 1e-6 * tip[0]
 
 
+def test_drive_response_is_the_actuated_tip_when_slow_and_superposes():
+    """fem_z_amplitudes, the FE reference of the z_amplitude fitness: at a quasi-static drive
+    period a uniform phase 0.25 (every voxel at peak expansion at t' = 0, at -a half a cycle
+    later) swings the free end by twice the static actuated tip; a per-voxel eigenstrain field
+    of one value equals the uniform eigenstrain load; the response is linear in the field."""
+    from taichi_softbot.validation.cases import fem_z_amplitudes
+
+    mats = np.full((6, 3, 3), PASSIVE, np.uint8)
+    mats[:, :, 0] = ACTIVE
+    m = Morphology(mats, name="bimorph6")
+    slow = P.replace(actuation_period=1e6)
+    model = build_model(m, P, 1)
+    a = P.actuation_amplitude
+    assert np.allclose(model.eigenstrain_field_load(np.full(m.shape, a)),
+                       model.eigenstrain_load(a), rtol=0, atol=1e-12 * a * P.youngs_modulus)
+    tip = fem_quantities(m, P, 1)["actuated_tip"][2]
+    rng = np.random.default_rng(1)
+    field = rng.uniform(0, 1, m.shape)
+    za = fem_z_amplitudes(m, [np.full(m.shape, 0.25), field, field + 0.5], slow, 1)
+    assert za["z_amplitude"][0] == pytest.approx(2 * abs(tip), rel=1e-10)
+    assert za["z_amplitude"][2] == pytest.approx(za["z_amplitude"][1], rel=1e-10)  # sign only
+    # at the 4 Hz drive, below the first mode, inertia amplifies the swing a little
+    fast = fem_z_amplitudes(m, [np.full(m.shape, 0.25)], P, 1)["z_amplitude"][0]
+    assert 1.0 < fast / za["z_amplitude"][0] < 1.1
+
+
+def test_shifted_two_grid_solve_equals_the_direct_one():
+    """(K - w^2 M) u = f by two-grid CG on the n = 1 model equals the direct LU at n = 2."""
+    mats = np.full((5, 2, 2), PASSIVE, np.uint8)
+    mats[:, :, 0] = ACTIVE
+    m = Morphology(mats, name="strip5")
+    direct = build_model(m, P, 2)
+    two = build_model(m, P, 2)
+    two.use_coarse(build_model(m, P, 1))
+    f = direct.eigenstrain_field_load(np.random.default_rng(2).uniform(-0.1, 0.1, m.shape))
+    w = 2 * math.pi / P.actuation_period
+    u0, u1 = direct.solve_shifted(f, w), two.solve_shifted(f, w)
+    assert np.abs(u1 - u0).max() < 1e-7 * np.abs(u0).max()
+    assert np.abs(u0 - direct.solve(f)).max() > 1e-4 * np.abs(u0).max()   # the shift acts
+
+
 def test_bad_element_and_support_are_one_line_errors():
     m = Morphology.block(shape=(3, 1, 1))
     with pytest.raises(SoftbotError, match="unknown element"):
@@ -144,3 +185,38 @@ def test_benchmark_takes_fe_values_from_an_earlier_output(tmp_path, capsys):
     assert main(["--fem-from", str(other), "--engines", "none", "--cases", "block"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "cannot read FE values" in err[0] and "'paper'" in err[1]
+
+
+def test_benchmark_refines_each_case_until_it_converges(capsys):
+    """--until: a case is refined only while its quantities still change by 1% or more (the
+    committed FE series: catheter_2 stops at n = 2, catheter_3 goes on to n = 3), without
+    solving anything the committed file holds; a Poisson ratio other than the file's is a
+    one-line error."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from validate_fem import fem_change, main
+    committed = Path(__file__).resolve().parents[1] / "results" / "validation" / "fem.json"
+    ref = json.loads(committed.read_text())["fem"]
+    assert fem_change(ref["catheter_2"][1], ref["catheter_2"][0]) < 0.01
+    assert fem_change(ref["catheter_3"][1], ref["catheter_3"][0]) >= 0.01
+    assert main(["--fem-from", str(committed), "--engines", "none", "--cases",
+                 "catheter_2,catheter_3", "--refinements", "1,2,3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [r["n"] for r in out["fem"]["catheter_2"]] == [1, 2]
+    assert [r["n"] for r in out["fem"]["catheter_3"]] == [1, 2, 3]
+    assert fem_change(out["fem"]["catheter_3"][2], out["fem"]["catheter_3"][1]) < 0.01
+    assert out["wall_s"] < 5.0
+    assert main(["--fem-from", str(committed), "--engines", "none", "--cases", "block",
+                 "--poisson-ratio", "0.25"]) == 2
+    assert "Poisson ratio" in capsys.readouterr().err
+
+
+def test_richardson_extrapolation_recovers_a_power_law():
+    """The benchmark's extrapolation of the last three refinements: v(n) = 3 - 0.7 n^-1.6 at
+    n = 1, 2, 3 gives back p = 1.6 and the limit 3; changes that do not shrink give None."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from validate_fem import extrapolate
+
+    p, limit = extrapolate([3 - 0.7 * n ** -1.6 for n in (1, 2, 3)], [1, 2, 3])
+    assert p == pytest.approx(1.6, rel=1e-9) and limit == pytest.approx(3.0, rel=1e-12)
+    assert extrapolate([1.0, 1.1, 1.0], [1, 2, 3]) == (None, None)
+    assert extrapolate([1.0, 1.1, 1.3], [1, 2, 3]) == (None, None)      # growing changes

@@ -178,3 +178,34 @@ def project_quantities(morphs: dict[str, Morphology], preset: Preset, engine: st
                 out[k]["actuated_tip_last_change"] = float(
                     np.abs(tr[-1, 1:4] - tr[-2, 1:4]).max() / LINEAR_FRACTION)
     return out, cost
+
+
+def fem_z_amplitudes(morph: Morphology, phase_fields: list, preset: Preset, n: int,
+                     element: str = "hexs2", joins: str = "face") -> dict:
+    """The FE reference of the `z_amplitude` fitness: the peak-to-peak z of the free end in the
+    steady, undamped response of the linear elastic body to its drive at the preset's period,
+    for each phase field [nx, ny, nz] (cycles). Voxel v's eigenstrain a_v sin(w t' + 2 pi
+    phi_v) is the sum of a sin(w t') load (strain a_v cos 2 pi phi_v) and a cos(w t') load
+    (a_v sin 2 pi phi_v); each is solved with (K - w^2 M), the free end's z combined as the
+    modulus of a complex amplitude. Linear: the lattice's large rotation and the fluid's
+    quadratic drag are not in it."""
+    from .fem import build_model
+
+    t0 = time.perf_counter()
+    model = build_model(morph, preset, n, element, joins=joins)
+    if n > 1:
+        model.use_coarse(build_model(morph, preset, 1, element, joins=joins))
+    amp = morph.properties(preset).amplitude
+    w = free_end_weights(morph, preset.free_end)
+    omega = 2 * math.pi / preset.actuation_period
+    out = []
+    for ph in phase_fields:
+        ph = 2 * math.pi * np.asarray(ph, dtype=float)
+        zs = model.corner_mean(model.solve_shifted(
+            model.eigenstrain_field_load(amp * np.cos(ph)), omega), w)[2]
+        zc = model.corner_mean(model.solve_shifted(
+            model.eigenstrain_field_load(amp * np.sin(ph)), omega), w)[2]
+        out.append(2.0 * math.hypot(zs, zc))
+    return {"n": n, "element": element, "joins": joins, "dofs": int(len(model.free)),
+            "z_amplitude": out, "seconds": time.perf_counter() - t0,
+            "max_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}

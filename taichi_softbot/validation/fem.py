@@ -131,11 +131,58 @@ class FEModel:
             f += asm(LinearForm(lambda v, w, s0=s0: s0 * div(v)), b)
         return f
 
-    def _factor(self):
+    def eigenstrain_field_load(self, strain: np.ndarray) -> np.ndarray:
+        """Load vector of a per-voxel isotropic eigenstrain (strain [nx, ny, nz], linear; read
+        in the actuated materials' voxels only): each element gets its voxel's strain. All
+        elements are congruent cubes, so one element's vector per material is scattered."""
+        from skfem import Basis, LinearForm, asm
+        from skfem.helpers import div
+
+        f = np.zeros(self.ndofs)
+        strain = np.asarray(strain, dtype=float)
+        for grp in self.groups:
+            if not grp.actuated:
+                continue
+            idx = self.vmesh.elements_where(grp.mask)
+            if len(idx) == 0:
+                continue
+            lam, mu = lame(grp.youngs_modulus, grp.poisson_ratio)
+            one = Basis(self.vmesh.mesh, self.basis.elem, elements=idx[:1],
+                        intorder=self.intorder)
+            fe = asm(LinearForm(lambda v, w, s0=3 * lam + 2 * mu: s0 * div(v)), one)
+            ed = self.basis.element_dofs[:, idx]                    # [nloc, ne]
+            local = fe[self.basis.element_dofs[:, idx[0]]]          # [nloc]
+            s_e = strain[tuple(self.vmesh.voxel[idx].T)]
+            np.add.at(f, ed.ravel(), (local[:, None] * s_e[None, :]).ravel())
+        return f
+
+    def solve_shifted(self, f: np.ndarray, omega: float) -> np.ndarray:
+        """Displacement amplitude (m) of the steady response to a load f (N) varying as
+        sin(omega t): (K - omega^2 M) u = f, undamped, clamped DOFs 0 (omega below the first
+        mode, so the matrix stays positive definite)."""
+        if omega == 0.0:
+            return self.solve(f)
+        u = np.zeros(self.ndofs)
+        if self._twogrid is not None:
+            from .twogrid import TwoGridSolver
+
+            if getattr(self, "_shifted", (None, None))[0] != omega:
+                self._shifted = (omega, TwoGridSolver(self, self.coarse, shift=omega ** 2))
+            u[self.free] = self._shifted[1].solve_free(f[self.free])
+        else:
+            u[self.free] = self._factor(omega ** 2).solve(f[self.free])
+        return u
+
+    def _factor(self, shift: float = 0.0):
+        """LU of the free K - shift M (kept per shift)."""
         if self._lu is None:
-            Kff = self.K[self.free][:, self.free].tocsc()
-            self._lu = spla.splu(Kff, permc_spec="MMD_AT_PLUS_A")
-        return self._lu
+            self._lu = {}
+        if shift not in self._lu:
+            A = self.K[self.free][:, self.free]
+            if shift:
+                A = A - shift * self.M[self.free][:, self.free]
+            self._lu[shift] = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+        return self._lu[shift]
 
     def solve(self, f: np.ndarray) -> np.ndarray:
         """Static displacement (m) of every DOF under the load vector f (clamped DOFs 0)."""

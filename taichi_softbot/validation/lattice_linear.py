@@ -15,6 +15,8 @@ engine's settled -0.8539, -0.6273, -0.7138 mm.
 """
 from __future__ import annotations
 
+import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,30 +32,68 @@ from ..simulator import free_end_weights
 
 class _SPDSolver:
     """Solves A x = b for a sparse symmetric positive definite A: a minimum-degree LU below
-    DIRECT_DOFS unknowns, Jacobi-preconditioned conjugate gradients above (a 3D lattice's
-    factorisation fills in badly: minutes at n = 2 on two cores, CG takes seconds)."""
+    DIRECT_DOFS unknowns, conjugate gradients above (a 3D lattice's factorisation fills in
+    badly: minutes at n = 2 on two cores), preconditioned by smoothed-aggregation algebraic
+    multigrid with the rigid-body modes as near-null space when `coords` ([unknowns / 3, 3],
+    node positions) are given and pyamg is installed, else by Jacobi."""
 
-    def __init__(self, A, rtol: float = 1e-11):
+    def __init__(self, A, rtol: float = 1e-11, coords: np.ndarray | None = None):
         self.A, self.rtol = A.tocsr(), rtol
         self.lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A") \
             if A.shape[0] <= DIRECT_DOFS else None
-        self.M = sp.diags(1.0 / self.A.diagonal())
-        self.x0 = None
+        self.M = None
+        if self.lu is None and coords is not None:
+            self.M = _amg(self.A, coords)
+        if self.lu is None and self.M is None:
+            self.M = sp.diags(1.0 / self.A.diagonal())
+        self.iterations = []
 
     def solve(self, b):
         if self.lu is not None:
             return self.lu.solve(b)
-        x, info = spla.cg(self.A, b, rtol=self.rtol, M=self.M, maxiter=100000)
+        its = [0]
+
+        def count(_):
+            its[0] += 1
+
+        x, info = spla.cg(self.A, b, rtol=self.rtol, M=self.M, maxiter=100000, callback=count)
         if info != 0:
             raise SoftbotError(f"linear lattice: CG did not converge ({info})")
+        self.iterations.append(its[0])
         return x
+
+    def operator(self):
+        """A^-1 as a LinearOperator (shift-invert)."""
+        n = self.A.shape[0]
+        return spla.LinearOperator((n, n), matvec=lambda r: self.solve(np.ravel(r)),
+                                   dtype=float)
+
+
+def _rigid_modes(coords: np.ndarray) -> np.ndarray:
+    """[3 N, 6] translations and infinitesimal rotations of N nodes at `coords`."""
+    c = coords - coords.mean(axis=0)
+    B = np.zeros((3 * len(c), 6))
+    for a in range(3):
+        B[a::3, a] = 1.0
+    x, y, z = c.T
+    B[0::3, 3], B[1::3, 3] = -y, x
+    B[1::3, 4], B[2::3, 4] = -z, y
+    B[0::3, 5], B[2::3, 5] = z, -x
+    return B
+
+
+def _amg(A, coords):
+    """Smoothed-aggregation AMG V-cycle of A as a preconditioner (None without pyamg)."""
+    try:
+        import pyamg
+    except ImportError:
+        return None
+    ml = pyamg.smoothed_aggregation_solver(A, B=_rigid_modes(coords), max_coarse=500,
+                                          coarse_solver="splu")
+    return ml.aspreconditioner(cycle="V")
 
 
 DIRECT_DOFS = 20000
-
-
-def _solve(A, b):
-    return _SPDSolver(A).solve(b)
 
 
 @dataclass
@@ -67,6 +107,7 @@ class LinearLattice:
     act: np.ndarray         # [3 N] complex: the drive's load, rest factor Im(S e^{i w t})
     weight: np.ndarray      # [N] free-end trace weights
     n_nodes: int
+    x0: np.ndarray          # [N, 3] rest positions (m)
 
     def _z(self, u: np.ndarray):
         return self.weight @ u.reshape(-1, 3)[:, 2]
@@ -74,8 +115,57 @@ class LinearLattice:
     def static(self, f: np.ndarray) -> np.ndarray:
         """[N, 3] static displacement (m) under a load vector f (N)."""
         u = np.zeros(3 * self.n_nodes, dtype=f.dtype)
-        u[self.free] = _solve(self.K[self.free][:, self.free], f[self.free])
+        u[self.free] = self.solver().solve(f[self.free])
         return u.reshape(-1, 3)
+
+    def solver(self) -> "_SPDSolver":
+        """The clamped stiffness's solver, built once."""
+        if getattr(self, "_solver", None) is None:
+            self._solver = _SPDSolver(self.K[self.free][:, self.free],
+                                      coords=self.x0[self.free[::3] // 3])
+        return self._solver
+
+    def trace(self, u: np.ndarray) -> np.ndarray:
+        """Free-end displacement 3-vector (m) of a node displacement field [N, 3]."""
+        return self.weight @ u
+
+    def modes(self, k: int = 6, tol: float = 1e-6, seed: int = 0):
+        """The k lowest natural frequencies (Hz) of the clamped lattice, K u = w^2 M u with the
+        lumped masses, their mode shapes on the free DOFs [free, k] and each mode's effective
+        modal mass fraction along z (how strongly gravity switched on excites it). Shift-invert
+        ARPACK on the LU below DIRECT_DOFS unknowns, LOBPCG preconditioned by the AMG cycle
+        above (relative eigen-residual checked)."""
+        f = self.free
+        A, m = self.K[f][:, f].tocsr(), self.mass[f]
+        s = self.solver()
+        if s.lu is not None:
+            w2, vec = spla.eigsh(A, k=k, M=sp.diags(m), sigma=0.0, which="LM",
+                                 OPinv=s.operator())
+        else:
+            # start block: static responses to uniform x, y, z loads, then random fields
+            rng = np.random.default_rng(seed)
+            X0 = rng.standard_normal((len(f), k + 4))
+            for a in range(3):
+                load = np.where(f % 3 == a, m, 0.0)
+                X0[:, a] = s.solve(load)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)   # residual checked below
+                w2, vec = spla.lobpcg(A, X0, B=sp.diags(m), M=s.M, largest=False, tol=tol,
+                                      maxiter=400)
+            order = np.argsort(w2)[:k]
+            w2, vec = w2[order], vec[:, order]
+            Av = A @ vec
+            res = np.linalg.norm(Av - (m[:, None] * vec) * w2, axis=0) / \
+                np.linalg.norm(Av, axis=0)
+            if np.any(res > 1e-5):
+                raise SoftbotError(f"linear lattice: LOBPCG modes not converged (residual "
+                                   f"{res.max():.1e})")
+        order = np.argsort(w2)
+        w2, vec = w2[order], vec[:, order]
+        ez = (f % 3 == 2).astype(float)
+        gam = vec.T @ (m * ez)
+        part = gam ** 2 / np.einsum("ik,ik->k", vec, m[:, None] * vec) / (ez @ (m * ez))
+        return np.sqrt(np.maximum(w2, 0.0)) / (2 * np.pi), vec, part
 
     def static_z(self, f: np.ndarray) -> float:
         """Free-end z (m) of the static solution under a load vector f (N)."""
@@ -91,7 +181,8 @@ class LinearLattice:
         4 Hz. damped True keeps it: the real K - omega^2 M solve and a fixed-point iteration
         on the dashpot term (contracting by ~omega tau per sweep)."""
         f = self.free
-        lu = _SPDSolver(self.K[f][:, f] - omega ** 2 * sp.diags(self.mass[f]))
+        lu = _SPDSolver(self.K[f][:, f] - omega ** 2 * sp.diags(self.mass[f]),
+                        coords=self.x0[f[::3] // 3])
         solve = lambda r: lu.solve(np.ascontiguousarray(r.real)) + 1j * lu.solve(  # noqa: E731
             np.ascontiguousarray(r.imag))
         x = solve(self.act[f])
@@ -148,4 +239,24 @@ def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset) -> Lin
     np.add.at(act, j, fs)
     dof_ok = np.repeat((lat.mass > 0) & ~lat.fixed, 3)
     return LinearLattice(K, C, np.repeat(lat.mass, 3), np.flatnonzero(dof_ok), act.ravel(),
-                         lat.weight, N)
+                         lat.weight, N, lat.x0)
+
+
+def linear_quantities(morph: Morphology, preset: Preset, modes: int = 6) -> dict:
+    """The validation quantities (validation/cases.py) of the linearised lattice at the
+    preset's nodes_per_edge: sag_z (m), actuated_tip (m, 3-vector: every active voxel at peak
+    expansion, gravity off), mode1_hz (the mode of largest z modal mass, Hz), lowest_hz."""
+    t0 = time.perf_counter()
+    ll = linear_lattice(morph, np.full(morph.shape, 0.25), preset)   # rest factor a cos(w t')
+    g = preset.gravity if preset.gravity > 0 else 9.81
+    out = {"nodes_per_edge": int(preset.nodes_per_edge), "dofs": int(len(ll.free))}
+    out["sag_z"] = float(ll.trace(ll.static(ll.gravity(g)))[2]) * preset.gravity / g
+    if morph.n_active:
+        # phase 0.25: the drive's rest factor is a cos(w t'), its peak a at t' = 0 (Im of act)
+        out["actuated_tip"] = [float(v) for v in ll.trace(ll.static(ll.act.imag.copy()))]
+    f, _, part = ll.modes(modes)
+    k = int(np.argmax(part))
+    out.update(mode1_hz=float(f[k]), mode1_z_mass=float(part[k]), lowest_hz=float(f[0]),
+               seconds=time.perf_counter() - t0,
+               cg_iterations=list(ll.solver().iterations))
+    return out

@@ -65,12 +65,16 @@ def prolongation(fine, coarse) -> sp.csr_matrix:
 class TwoGridSolver:
     """Solves the fine model's clamped K u = f and its lowest modes."""
 
-    def __init__(self, fine, coarse, sweeps: int = 3, rtol: float = 1e-10):
+    def __init__(self, fine, coarse, sweeps: int = 3, rtol: float = 1e-10, shift: float = 0.0):
+        """shift: solve (K - shift M) u = f instead (shift below the lowest eigenvalue)."""
         self.fine, self.coarse, self.sweeps, self.rtol = fine, coarse, sweeps, rtol
+        self.shift = shift
         ff, cf = fine.free, coarse.free
         self.P = prolongation(fine, coarse)[ff][:, cf].tocsr()
-        self.A = fine.K[ff][:, ff].tocsr()
         self.Mff = fine.M[ff][:, ff].tocsr()
+        self.A = fine.K[ff][:, ff].tocsr()
+        if shift:
+            self.A = (self.A - shift * self.Mff).tocsr()
         self.dinv = 1.0 / self.A.diagonal()
         # largest eigenvalue of D^-1 A by power iteration; Jacobi weight 4 / (3 lambda_max)
         x = np.random.default_rng(0).standard_normal(len(ff))
@@ -90,7 +94,7 @@ class TwoGridSolver:
     def precondition(self, r: np.ndarray) -> np.ndarray:
         """Symmetric two-grid cycle: pre-smooth, coarse correction, post-smooth."""
         x = self._smooth(np.zeros_like(r), r)
-        x = x + self.P @ self.coarse._factor().solve(self.P.T @ (r - self.A @ x))
+        x = x + self.P @ self.coarse._factor(self.shift).solve(self.P.T @ (r - self.A @ x))
         return self._smooth(x, r)
 
     def _op(self):
@@ -100,7 +104,7 @@ class TwoGridSolver:
 
     def solve_free(self, b: np.ndarray) -> np.ndarray:
         """u on the free DOFs, starting from the coarse solution."""
-        x0 = self.P @ self.coarse._factor().solve(self.P.T @ b)
+        x0 = self.P @ self.coarse._factor(self.shift).solve(self.P.T @ b)
         its = [0]
 
         def count(_):
