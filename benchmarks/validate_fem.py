@@ -18,7 +18,9 @@ only along an edge or at a corner are not joined, docs/validation.md); "fem" is 
 "fem_previous" the one before, "fem_change" their relative difference. `lattice_linear` is
 the mass_spring lattice linearised at rest (validation/lattice_linear.py), which gives the
 engine's values to 0.3% in seconds to minutes at any `--nodes-per-edge`. `--poisson-ratio`
-sets the material's nu for the FE model and MPM (the lattice has 1/4 whatever is set). With
+sets the material's nu for the FE model, MPM and `lattice_linear_bulk` (the linearised
+lattice with a volumetric stiffness per cell that gives it the material's nu: a what-if; the
+engine's lattice has 1/4 whatever is set). With
 --cache-dir every FE result and every engine value is kept as a file there and reused, so
 separate processes can fill it and a last run assembles it.
 """
@@ -39,7 +41,10 @@ from taichi_softbot.validation.cases import (QUANTITIES, fem_quantities,  # noqa
 
 # "lattice_linear": the mass_spring lattice linearised at rest (validation/lattice_linear.py),
 # the engine's own springs and masses solved directly, at any nodes_per_edge in minutes
-ENGINES = ("mass_spring", "mpm", "lattice_linear")
+# "lattice_linear_bulk": the same with the springs at the material's shear modulus and a
+# volumetric stiffness per cell, so that it has the material's nu (a what-if: no engine has it)
+ENGINES = ("mass_spring", "mpm", "lattice_linear", "lattice_linear_bulk")
+LATTICES = ("mass_spring", "lattice_linear", "lattice_linear_bulk")
 
 
 def log(msg):
@@ -140,28 +145,30 @@ def project_tag(preset, engine):
     """Cache name of an engine's values: the preset's, and the lattice's joins where they are
     not the default face joins."""
     tag = f"{preset.name}_{engine}"
-    if engine in ("mass_spring", "lattice_linear") and preset.joins == "all":
+    if engine in LATTICES and preset.joins == "all":
         tag += "_joins-all"
-    if engine in ("mass_spring", "lattice_linear") and int(preset.nodes_per_edge) != 1:
+    if engine in LATTICES and int(preset.nodes_per_edge) != 1:
         tag += f"_n{int(preset.nodes_per_edge)}"
     nu = float(preset.poisson_ratio)
-    if engine == "mpm" and nu != float(load_preset(preset.name).poisson_ratio):
+    if engine in ("mpm", "lattice_linear_bulk") and \
+            nu != float(load_preset(preset.name).poisson_ratio):
         tag += f"_nu{nu:g}"     # the lattice has 1/4 whatever is set; MPM uses it
     return tag
 
 
-def linear_values(morphs, preset, cache, cached_only=False):
+def linear_values(morphs, preset, cache, cached_only=False, engine="lattice_linear"):
     """The linearised lattice's values per morphology (one solve set per morphology)."""
     from taichi_softbot.validation.lattice_linear import linear_quantities
 
     vals, cost = {}, {}
-    tag = project_tag(preset, "lattice_linear")
+    tag = project_tag(preset, engine)
     for k, m in morphs.items():
         r = cache.get(f"project_{tag}_{k}")
         if r is None and not cached_only:
-            log(f"lattice_linear n={preset.nodes_per_edge} {k} ...")
-            r = cache.put(f"project_{tag}_{k}", linear_quantities(m, preset))
-            log(f"lattice_linear {k}: {r['dofs']} DOFs, {r['seconds']:.0f} s")
+            log(f"{engine} n={preset.nodes_per_edge} {k} ...")
+            r = cache.put(f"project_{tag}_{k}", linear_quantities(
+                m, preset, bulk=engine == "lattice_linear_bulk"))
+            log(f"{engine} {k}: {r['dofs']} DOFs, {r['seconds']:.0f} s")
         vals[k] = r or {}
         if r:
             cost[k] = {"dofs": r["dofs"], "wall_s": r["seconds"]}
@@ -172,8 +179,8 @@ def project_values(morphs, preset, engine, cache, cached_only=False):
     """Engine values per morphology and quantity, batched over the morphologies not cached."""
     vals = {k: {} for k in morphs}
     cost = {}
-    if engine == "lattice_linear":
-        return linear_values(morphs, preset, cache, cached_only)
+    if engine in ("lattice_linear", "lattice_linear_bulk"):
+        return linear_values(morphs, preset, cache, cached_only, engine)
     tag = project_tag(preset, engine)
     for q in QUANTITIES:
         todo = {}
@@ -236,7 +243,7 @@ def cases_of(name, series, proj, preset, engine):
             continue
         row = {"morphology": name, "preset": preset.name, "engine": engine, "quantity": q,
                "poisson_ratio": float(preset.poisson_ratio)}
-        if engine in ("mass_spring", "lattice_linear"):
+        if engine in LATTICES:
             row["nodes_per_edge"] = int(preset.nodes_per_edge)
         if q == "actuated_tip":
             comp = max(range(3), key=lambda i: abs(fine[q][i]))
@@ -263,7 +270,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="catheter_2 and the two blocks")
     ap.add_argument("--cases", help="comma-separated morphology names (see --list)")
     ap.add_argument("--engines", default="mass_spring,mpm",
-                    help="comma-separated engines (mass_spring, mpm, lattice_linear), or 'none' "
+                    help="comma-separated engines (mass_spring, mpm, lattice_linear, "
+                         "lattice_linear_bulk), or 'none' "
                          "(default mass_spring,mpm)")
     ap.add_argument("--preset", default="physical")
     ap.add_argument("--no-fem", action="store_true", help="engine values only")
@@ -329,7 +337,7 @@ def main(argv=None):
                                    f"not {args.nodes_per_edge!r}")
         # (engine, its preset): the lattices at every n asked for, MPM once
         runs = [(e, preset.replace(nodes_per_edge=n)) for e in engines
-                for n in (ns if e in ("mass_spring", "lattice_linear") else ns[:1])]
+                for n in (ns if e in LATTICES else ns[:1])]
         cache = Cache(args.cache_dir)
         if args.fem_from:
             seed_fem(cache, args.fem_from, preset)

@@ -67,7 +67,7 @@ def test_iterative_solvers_equal_the_direct_one(monkeypatch):
 
 
 @pytest.mark.slow
-def test_refined_lattice_bends_like_a_continuum_of_poisson_ratio_one_quarter():
+def test_refined_lattice_bends_like_a_continuum_of_its_poisson_ratio():
     """A lattice of central springs on a cubic grid has Poisson's ratio 1/4 whatever is set
     (docs/engine-mass-spring.md). The actuated bend of the refined lattice (n = 3) must therefore
     converge to the FE continuum with nu = 1/4, not to the preset's nu = 0.35: the isotropic
@@ -80,3 +80,7 @@ def test_refined_lattice_bends_like_a_continuum_of_poisson_ratio_one_quarter():
           for nu in (0.25, 0.35)}
     assert abs(lat / fe[0.25] - 1) < 0.02              # measured -1.2%
     assert lat / fe[0.35] - 1 < -0.03                  # measured -4.6%
+    # the what-if lattice with the material's nu (springs at its shear modulus and a
+    # volumetric stiffness per cell) bends like the nu = 0.35 continuum instead
+    bulk = linear_quantities(m, P.replace(nodes_per_edge=3), bulk=True)["actuated_tip"][2]
+    assert abs(bulk / fe[0.35] - 1) < 0.015            # measured -0.8%

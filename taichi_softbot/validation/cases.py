@@ -194,7 +194,8 @@ def fem_z_amplitudes(morph: Morphology, phase_fields: list, preset: Preset, n: i
     t0 = time.perf_counter()
     model = build_model(morph, preset, n, element, joins=joins)
     if n > 1:
-        model.use_coarse(build_model(morph, preset, 1, element, joins=joins))
+        # shifted two-grid solves only (solve_shifted): no unshifted solver is built
+        model.coarse = build_model(morph, preset, 1, element, joins=joins)
     amp = morph.properties(preset).amplitude
     w = free_end_weights(morph, preset.free_end)
     omega = 2 * math.pi / preset.actuation_period

@@ -163,7 +163,7 @@ class FEModel:
         if omega == 0.0:
             return self.solve(f)
         u = np.zeros(self.ndofs)
-        if self._twogrid is not None:
+        if self.coarse is not None:
             from .twogrid import TwoGridSolver
 
             if getattr(self, "_shifted", (None, None))[0] != omega:

@@ -206,8 +206,17 @@ class LinearLattice:
         return f
 
 
-def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset) -> LinearLattice:
-    """The lattice of (morph, phases) under `preset` (its nodes_per_edge) linearised at rest."""
+def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset,
+                   bulk: bool = False) -> LinearLattice:
+    """The lattice of (morph, phases) under `preset` (its nodes_per_edge) linearised at rest.
+
+    bulk: a what-if the engine does not have, to measure what it would gain. The springs
+    carry the shear modulus mu = E / (2 (1 + nu)) of the material (scaled by
+    1.25 / (1 + nu) from their E calibration, which gives nu = 1/4) and every cell a
+    volumetric stiffness (lambda - mu) V (theta - 3 s)^2 / 2, theta the cell's volumetric
+    strain from its 8 corners' trilinear gradients at the centre and s its drive strain:
+    under a homogeneous strain the lattice is then the isotropic material of (E, nu) for any
+    nu in [1/4, 1/2)."""
     lat = build_lattice(morph.materials, morph.fixed, np.asarray(phases, dtype=float),
                         free_end_weights(morph, preset.free_end), preset)
     N = len(lat.mass)
@@ -237,17 +246,21 @@ def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset) -> Lin
     act = np.zeros((N, 3), dtype=complex)
     np.add.at(act, i, -fs)
     np.add.at(act, j, fs)
+    act = act.ravel()
+    if bulk:
+        K, act = _with_bulk(lat, morph, np.asarray(phases, dtype=float), preset, K, act)
     dof_ok = np.repeat((lat.mass > 0) & ~lat.fixed, 3)
-    return LinearLattice(K, C, np.repeat(lat.mass, 3), np.flatnonzero(dof_ok), act.ravel(),
+    return LinearLattice(K, C, np.repeat(lat.mass, 3), np.flatnonzero(dof_ok), act,
                          lat.weight, N, lat.x0)
 
 
-def linear_quantities(morph: Morphology, preset: Preset, modes: int = 6) -> dict:
+def linear_quantities(morph: Morphology, preset: Preset, modes: int = 6,
+                      bulk: bool = False) -> dict:
     """The validation quantities (validation/cases.py) of the linearised lattice at the
     preset's nodes_per_edge: sag_z (m), actuated_tip (m, 3-vector: every active voxel at peak
     expansion, gravity off), mode1_hz (the mode of largest z modal mass, Hz), lowest_hz."""
     t0 = time.perf_counter()
-    ll = linear_lattice(morph, np.full(morph.shape, 0.25), preset)   # rest factor a cos(w t')
+    ll = linear_lattice(morph, np.full(morph.shape, 0.25), preset, bulk)  # rest factor a cos(w t')
     g = preset.gravity if preset.gravity > 0 else 9.81
     out = {"nodes_per_edge": int(preset.nodes_per_edge), "dofs": int(len(ll.free))}
     out["sag_z"] = float(ll.trace(ll.static(ll.gravity(g)))[2]) * preset.gravity / g
@@ -260,3 +273,39 @@ def linear_quantities(morph: Morphology, preset: Preset, modes: int = 6) -> dict
                seconds=time.perf_counter() - t0,
                cg_iterations=list(ll.solver().iterations))
     return out
+
+
+def _with_bulk(lat, morph, phases, preset, K, act):
+    """K and the drive's load with the springs at the material's shear modulus and a
+    volumetric stiffness per cell (see linear_lattice's bulk)."""
+    from ..engines.mass_spring.lattice import CORNERS, cell_size, refine
+
+    n = int(preset.nodes_per_edge)
+    props = morph.properties(preset)
+    mats, _, ph, _, pr = refine(morph.materials, morph.fixed, phases, morph.fixed, n, props)
+    filled = mats != 0
+    nu = np.unique(pr.poisson_ratio[filled])
+    if len(nu) != 1 or not 0.25 <= nu[0] < 0.5:
+        raise SoftbotError(f"linear lattice bulk: one Poisson ratio in [0.25, 0.5) expected, "
+                           f"got {nu}")
+    nu = float(nu[0])
+    E = pr.youngs_modulus[filled]
+    mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+    scale = 2.5 * mu / E                                  # springs: E_s = 2.5 mu (nu = 1/4)
+    K, act = K * scale[0], act * scale[0]
+    h = cell_size(preset)
+    grad = (2 * CORNERS - 1) / (4 * h)                    # [8, 3] trilinear gradients, centre
+    ids = lat.corner_ids                                  # [V, 8], V in np.argwhere order
+    dof = (3 * ids[:, :, None] + np.arange(3)).reshape(len(ids), 24)
+    b = np.broadcast_to(grad.ravel(), dof.shape)          # d theta / d u
+    coef = (lam - mu) * h ** 3                            # [V]
+    rows = np.repeat(dof, 24, axis=1).ravel()
+    cols = np.tile(dof, (1, 24)).ravel()
+    vals = (coef[:, None, None] * b[:, :, None] * b[:, None, :]).reshape(-1)
+    Kb = sp.coo_matrix((vals, (rows, cols)), shape=K.shape).tocsr()
+    amp = pr.amplitude[filled]
+    phi = 2 * np.pi * ph[filled]
+    S = amp * np.cos(phi) + 1j * amp * np.sin(phi)        # the cell's rest factor, complex
+    fb = np.zeros(K.shape[0], dtype=complex)
+    np.add.at(fb, dof.ravel(), ((coef * 3 * S)[:, None] * b).ravel())
+    return K + Kb, act + fb
