@@ -157,12 +157,18 @@ def test_lattice_against_fem_on_a_small_bimorph():
     assert abs(fem["actuated_tip"][2]) > abs(fem["actuated_tip"][0])   # the bend is the largest
 
 
-def test_benchmark_rejects_unknown_case():
+def test_benchmark_rejects_unknown_case(capsys):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from validate_fem import main
 
     assert main(["--cases", "no_such_sam", "--engines", "none"]) == 2
     assert main(["--engines", "voxelyze", "--cases", "block"]) == 2
+    assert main(["--engines", "lattice_linear", "--nodes-per-edge", "0", "--cases", "block"]) == 2
+    assert main(["--engines", "lattice_linear", "--nodes-per-edge", "1,x", "--cases",
+                 "block"]) == 2
+    assert main(["--engines", "none", "--poisson-ratio", "0.5", "--cases", "block"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 5 and all(line.startswith("error: ") for line in err)
 
 
 def test_benchmark_takes_fe_values_from_an_earlier_output(tmp_path, capsys):
