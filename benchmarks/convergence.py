@@ -129,6 +129,17 @@ def run_fem(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors",
     return rows
 
 
+def _refinements(text: str, flag: str) -> list:
+    """Comma-separated refinements >= 1 of --linear / --fem, or a one-line exit."""
+    try:
+        ns = [int(v) for v in text.split(",")]
+    except ValueError:
+        ns = []
+    if not ns or min(ns) < 1:
+        sys.exit(f"error: {flag} takes comma-separated integers >= 1, not {text!r}")
+    return ns
+
+
 def _rel(a, b):
     a, b = np.asarray(a), np.asarray(b)
     k = min(len(a), len(b))
@@ -178,13 +189,18 @@ def main(argv=None) -> dict:
                     help="with --fem: the material's nu (default the preset's; the lattice has "
                          "1/4 whatever is set)")
     a = ap.parse_args(argv)
+    if a.fem and a.linear:
+        sys.exit("error: --fem and --linear are separate studies; give one")
+    if a.poisson_ratio is not None and not (a.fem and 0.0 <= a.poisson_ratio < 0.5):
+        sys.exit("error: --poisson-ratio goes with --fem and must lie in [0, 0.5), not "
+                 f"{a.poisson_ratio}")
     if a.fem:
-        rows = run_fem([int(v) for v in a.fem.split(",")], a.seed, a.fields, a.pairs, a.body,
+        rows = run_fem(_refinements(a.fem, "--fem"), a.seed, a.fields, a.pairs, a.body,
                        a.poisson_ratio)
         print(json.dumps({"fem": rows}, indent=1))
         return {"fem": rows}
     if a.linear:
-        rows = run_linear([int(v) for v in a.linear.split(",")], a.seed, a.fields, a.pairs,
+        rows = run_linear(_refinements(a.linear, "--linear"), a.seed, a.fields, a.pairs,
                           a.body)
         print(json.dumps({"linear": rows}, indent=1))
         return {"linear": rows}

@@ -17,7 +17,8 @@ edge in turn (`--refinements`), each case refined until its quantities change by
 only along an edge or at a corner are not joined, docs/validation.md); "fem" is the finest,
 "fem_previous" the one before, "fem_change" their relative difference. `lattice_linear` is
 the mass_spring lattice linearised at rest (validation/lattice_linear.py), which gives the
-engine's values to 0.3% in seconds to minutes at any `--nodes-per-edge`. `--poisson-ratio`
+engine's static values to 0.1% (its first mode to 1.5% of the engine's ring-down fit) in
+seconds to minutes at any `--nodes-per-edge`. `--poisson-ratio`
 sets the material's nu for the FE model, MPM and `lattice_linear_bulk` (the linearised
 lattice with a volumetric stiffness per cell that gives it the material's nu: a what-if; the
 engine's lattice has 1/4 whatever is set). With
@@ -25,6 +26,7 @@ engine's lattice has 1/4 whatever is set). With
 separate processes can fill it and a last run assembles it.
 """
 import argparse
+import functools
 import json
 import os
 import platform
@@ -77,12 +79,29 @@ class Cache:
         return value
 
 
+@functools.lru_cache(maxsize=None)
+def file_poisson_ratio(name: str) -> float:
+    """The Poisson ratio of the preset file `name` (read once per process)."""
+    return float(load_preset(name).poisson_ratio)
+
+
+def component(result, q):
+    """Which component of the quantity q is reported: the largest one of an actuated tip
+    (in `result`, the finest FE result), None for the scalar quantities."""
+    return max(range(3), key=lambda i: abs(result[q][i])) if q == "actuated_tip" else None
+
+
+def scalar(value, comp):
+    """A quantity's reported value: its component `comp` of a 3-vector, or itself."""
+    return value if comp is None or value is None else value[comp]
+
+
 def fem_key(preset, name, element, joins, n):
     """Cache name of one FE result: preset, case, element, joins, refinement and, where it is
     not the preset file's, the Poisson ratio."""
     key = f"fem_{preset.name}_{name}_{element}_{joins}_n{n}"
     nu = float(preset.poisson_ratio)
-    return key if nu == float(load_preset(preset.name).poisson_ratio) else key + f"_nu{nu:g}"
+    return key if nu == file_poisson_ratio(preset.name) else key + f"_nu{nu:g}"
 
 
 def seed_fem(cache, path, preset):
@@ -91,7 +110,7 @@ def seed_fem(cache, path, preset):
     try:
         data = json.loads(Path(path).read_text())
         name_, series = data["preset"], data["fem"]
-        nu = float(data.get("poisson_ratio", load_preset(name_).poisson_ratio))
+        nu = float(data.get("poisson_ratio", file_poisson_ratio(name_)))
         keys = [(fem_key(preset.replace(poisson_ratio=nu), name, r["element"], r["joins"],
                          r["n"]), r)
                 for name, rows in series.items() for r in rows]
@@ -112,12 +131,8 @@ def fem_change(fine, coarse) -> float:
     out = 0.0
     for q in QUANTITIES:
         if q in fine and q in coarse:
-            if q == "actuated_tip":
-                c = max(range(3), key=lambda i: abs(fine[q][i]))
-                f, p = fine[q][c], coarse[q][c]
-            else:
-                f, p = fine[q], coarse[q]
-            out = max(out, abs(f / p - 1.0))
+            c = component(fine, q)
+            out = max(out, abs(scalar(fine[q], c) / scalar(coarse[q], c) - 1.0))
     return out
 
 
@@ -151,7 +166,7 @@ def project_tag(preset, engine):
         tag += f"_n{int(preset.nodes_per_edge)}"
     nu = float(preset.poisson_ratio)
     if engine in ("mpm", "lattice_linear_bulk") and \
-            nu != float(load_preset(preset.name).poisson_ratio):
+            nu != file_poisson_ratio(preset.name):
         tag += f"_nu{nu:g}"     # the lattice has 1/4 whatever is set; MPM uses it
     return tag
 
@@ -245,18 +260,15 @@ def cases_of(name, series, proj, preset, engine):
                "poisson_ratio": float(preset.poisson_ratio)}
         if engine in LATTICES:
             row["nodes_per_edge"] = int(preset.nodes_per_edge)
-        if q == "actuated_tip":
-            comp = max(range(3), key=lambda i: abs(fine[q][i]))
-            f, fp = fine[q][comp], prev[q][comp] if prev else None
-            p = proj.get(q)
+        comp = component(fine, q)
+        if comp is not None:
             row["component"] = "xyz"[comp]
-            p = p[comp] if p is not None else None
-        else:
-            f, fp, p = fine[q], prev[q] if prev else None, proj.get(q)
+        f, p = scalar(fine[q], comp), scalar(proj.get(q), comp)
+        fp = scalar(prev[q], comp) if prev else None
         row.update(project=p, fem=f, rel_error=rel(p, f), fem_previous=fp,
                    fem_change=rel(f, fp), fem_n=fine["n"], fem_element=fine["element"])
         if len(series) >= 3:
-            vals = [r[q][comp] if q == "actuated_tip" else r[q] for r in series]
+            vals = [scalar(r[q], comp) for r in series]
             order, limit = extrapolate(vals, [r["n"] for r in series])
             row.update(fem_order=order, fem_extrapolated=limit,
                        fem_extrapolated_error=rel(f, limit))

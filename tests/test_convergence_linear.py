@@ -84,3 +84,20 @@ def test_refined_lattice_bends_like_a_continuum_of_its_poisson_ratio():
     # volumetric stiffness per cell) bends like the nu = 0.35 continuum instead
     bulk = linear_quantities(m, P.replace(nodes_per_edge=3), bulk=True)["actuated_tip"][2]
     assert abs(bulk / fe[0.35] - 1) < 0.015            # measured -0.8%
+
+
+def test_convergence_benchmark_refuses_bad_refinements_in_one_line():
+    """benchmarks/convergence.py: a malformed --fem / --linear list, both at once, or an
+    out-of-range --poisson-ratio end in one 'error:' line before anything is solved."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from convergence import main
+
+    for argv in (["--fem", "1,x"], ["--linear", "0"], ["--fem", "1", "--linear", "1"],
+                 ["--fem", "1", "--poisson-ratio", "0.6"], ["--poisson-ratio", "0.3"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        msg = str(e.value.code)
+        assert msg.startswith("error: ") and "\n" not in msg, argv

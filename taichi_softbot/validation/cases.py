@@ -79,9 +79,9 @@ def fem_quantities(morph: Morphology, preset: Preset, n: int, element: str = "he
     out.update(mode1_hz=float(f[k]), mode1_z_mass=float(part[k]), lowest_hz=float(f[0]),
                seconds=time.perf_counter() - t0,
                max_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6)
-    if model._twogrid is not None:
-        out["mode1_residual"] = float(model._twogrid.mode_residual[k])
-        out["cg_iterations"] = list(model._twogrid.iterations)
+    if model.coarse is not None:
+        out["mode1_residual"] = float(model.twogrid().mode_residual[k])
+        out["cg_iterations"] = list(model.twogrid().iterations)
     return out
 
 
@@ -194,8 +194,7 @@ def fem_z_amplitudes(morph: Morphology, phase_fields: list, preset: Preset, n: i
     t0 = time.perf_counter()
     model = build_model(morph, preset, n, element, joins=joins)
     if n > 1:
-        # shifted two-grid solves only (solve_shifted): no unshifted solver is built
-        model.coarse = build_model(morph, preset, 1, element, joins=joins)
+        model.use_coarse(build_model(morph, preset, 1, element, joins=joins))
     amp = morph.properties(preset).amplitude
     w = free_end_weights(morph, preset.free_end)
     omega = 2 * math.pi / preset.actuation_period

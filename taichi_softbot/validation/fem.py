@@ -78,16 +78,24 @@ class FEModel:
     M: sp.csr_matrix
     free: np.ndarray
     intorder: int
-    _lu: object = field(default=None, repr=False)
+    _lu: dict = field(default_factory=dict, repr=False)        # shift -> LU of K - shift M
     coarse: "FEModel | None" = field(default=None, repr=False)  # two-grid solve when set
-    _twogrid: object = field(default=None, repr=False)
+    _twogrids: dict = field(default_factory=dict, repr=False)   # shift -> TwoGridSolver
 
     def use_coarse(self, coarse: "FEModel") -> None:
         """Solve by two-grid CG on `coarse` (this model refined once) instead of factorising."""
-        from .twogrid import TwoGridSolver
-
         self.coarse = coarse
-        self._twogrid = TwoGridSolver(self, coarse)
+
+    def twogrid(self, shift: float = 0.0):
+        """The two-grid solver of K - shift M (built on first use), or None without a coarse
+        model."""
+        if self.coarse is None:
+            return None
+        if shift not in self._twogrids:
+            from .twogrid import TwoGridSolver
+
+            self._twogrids[shift] = TwoGridSolver(self, self.coarse, shift=shift)
+        return self._twogrids[shift]
 
     @property
     def ndofs(self) -> int:
@@ -160,23 +168,14 @@ class FEModel:
         """Displacement amplitude (m) of the steady response to a load f (N) varying as
         sin(omega t): (K - omega^2 M) u = f, undamped, clamped DOFs 0 (omega below the first
         mode, so the matrix stays positive definite)."""
-        if omega == 0.0:
-            return self.solve(f)
         u = np.zeros(self.ndofs)
-        if self.coarse is not None:
-            from .twogrid import TwoGridSolver
-
-            if getattr(self, "_shifted", (None, None))[0] != omega:
-                self._shifted = (omega, TwoGridSolver(self, self.coarse, shift=omega ** 2))
-            u[self.free] = self._shifted[1].solve_free(f[self.free])
-        else:
-            u[self.free] = self._factor(omega ** 2).solve(f[self.free])
+        tg = self.twogrid(omega ** 2)
+        solver = tg.solve_free if tg is not None else self._factor(omega ** 2).solve
+        u[self.free] = solver(f[self.free])
         return u
 
     def _factor(self, shift: float = 0.0):
         """LU of the free K - shift M (kept per shift)."""
-        if self._lu is None:
-            self._lu = {}
         if shift not in self._lu:
             A = self.K[self.free][:, self.free]
             if shift:
@@ -186,21 +185,17 @@ class FEModel:
 
     def solve(self, f: np.ndarray) -> np.ndarray:
         """Static displacement (m) of every DOF under the load vector f (clamped DOFs 0)."""
-        u = np.zeros(self.ndofs)
-        if self._twogrid is not None:
-            u[self.free] = self._twogrid.solve_free(f[self.free])
-        else:
-            u[self.free] = self._factor().solve(f[self.free])
-        return u
+        return self.solve_shifted(f, 0.0)
 
     def modes(self, k: int = 6) -> tuple[np.ndarray, np.ndarray]:
         """The k lowest natural frequencies (Hz) and mode shapes [ndofs, k] of K u = w^2 M u,
         by shift-invert Lanczos about 0 with the static factorisation (or, on a two-grid model,
         by LOBPCG started from the coarse model's modes)."""
-        if self._twogrid is not None:
+        tg = self.twogrid()
+        if tg is not None:
             _, cs = self.coarse.modes(k)
-            X0 = self._twogrid.P @ cs[self.coarse.free]
-            w2, vec = self._twogrid.modes_free(k, X0)
+            X0 = tg.P @ cs[self.coarse.free]
+            w2, vec = tg.modes_free(k, X0)
             shapes = np.zeros((self.ndofs, k))
             shapes[self.free] = vec
             return np.sqrt(np.abs(w2)) / (2 * np.pi), shapes

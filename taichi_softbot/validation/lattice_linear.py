@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -108,6 +108,7 @@ class LinearLattice:
     weight: np.ndarray      # [N] free-end trace weights
     n_nodes: int
     x0: np.ndarray          # [N, 3] rest positions (m)
+    _solver: "_SPDSolver | None" = field(default=None, repr=False)   # of K on the free DOFs
 
     def _z(self, u: np.ndarray):
         return self.weight @ u.reshape(-1, 3)[:, 2]
@@ -120,7 +121,7 @@ class LinearLattice:
 
     def solver(self) -> "_SPDSolver":
         """The clamped stiffness's solver, built once."""
-        if getattr(self, "_solver", None) is None:
+        if self._solver is None:
             self._solver = _SPDSolver(self.K[self.free][:, self.free],
                                       coords=self.x0[self.free[::3] // 3])
         return self._solver
@@ -216,7 +217,8 @@ def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset,
     volumetric stiffness (lambda - mu) V (theta - 3 s)^2 / 2, theta the cell's volumetric
     strain from its 8 corners' trilinear gradients at the centre and s its drive strain:
     under a homogeneous strain the lattice is then the isotropic material of (E, nu) for any
-    nu in [1/4, 1/2)."""
+    nu in [1/4, 1/2). The dashpot matrix C stays the plain lattice's (bulk is for the
+    undamped static and modal quantities)."""
     lat = build_lattice(morph.materials, morph.fixed, np.asarray(phases, dtype=float),
                         free_end_weights(morph, preset.free_end), preset)
     N = len(lat.mass)
@@ -282,8 +284,9 @@ def _with_bulk(lat, morph, phases, preset, K, act):
 
     n = int(preset.nodes_per_edge)
     props = morph.properties(preset)
-    mats, _, ph, _, pr = refine(morph.materials, morph.fixed, phases, morph.fixed, n, props)
-    filled = mats != 0
+    mats, _, ph, _, pr = refine(morph.materials, morph.fixed, phases,
+                                np.zeros(morph.shape), n, props)
+    filled = mats != 0                        # cells in np.argwhere order, as lat.corner_ids
     nu = np.unique(pr.poisson_ratio[filled])
     if len(nu) != 1 or not 0.25 <= nu[0] < 0.5:
         raise SoftbotError(f"linear lattice bulk: one Poisson ratio in [0.25, 0.5) expected, "
@@ -291,8 +294,8 @@ def _with_bulk(lat, morph, phases, preset, K, act):
     nu = float(nu[0])
     E = pr.youngs_modulus[filled]
     mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
-    scale = 2.5 * mu / E                                  # springs: E_s = 2.5 mu (nu = 1/4)
-    K, act = K * scale[0], act * scale[0]
+    scale = 1.25 / (1 + nu)        # springs at E_s = 2.5 mu (their calibration gives nu 1/4)
+    K, act = K * scale, act * scale
     h = cell_size(preset)
     grad = (2 * CORNERS - 1) / (4 * h)                    # [8, 3] trilinear gradients, centre
     ids = lat.corner_ids                                  # [V, 8], V in np.argwhere order
