@@ -12,10 +12,12 @@ dt, and dt with dt / 2 at each n, pair by pair.
     python benchmarks/convergence.py --report runs.jsonl --json   # changes of what was run
     python benchmarks/convergence.py --linear 1,2,3 --fields 1    # the linearised lattice
     python benchmarks/convergence.py --fem 1,2,3                  # its FE reference
+    python benchmarks/convergence.py --linear 1,2,3 --volumetric  # with the volumetric term
 
 A configuration is PRESET:N:DT_FACTOR (N ignored by voxel_body presets). --pairs K runs only
 the first K pairs (SAM-major), --duration S overrides the preset's duration (then the JSON
-says so: a shortened run is not the preset's fitness).
+says so: a shortened run is not the preset's fitness). --volumetric turns the mass_spring
+lattice's volumetric term on (preset volumetric_stiffness: the material's Poisson ratio).
 """
 from __future__ import annotations
 
@@ -52,12 +54,13 @@ def _pairs(seed: int, n_fields: int, body: str = "authors"):
 
 
 def run_config(spec: str, seed=0, n_fields=5, pairs=None, duration=None,
-               body="authors", arch="cpu") -> dict:
+               body="authors", arch="cpu", volumetric=False) -> dict:
     from taichi_softbot import Simulator, load_preset
     name, n, f = spec.split(":")
     base = load_preset(name)
     if base.engine == "mass_spring":
-        base = base.replace(nodes_per_edge=int(n))
+        base = base.replace(nodes_per_edge=int(n),
+                            volumetric_stiffness=volumetric or base.volumetric_stiffness)
     if duration is not None:
         base = base.replace(duration=float(duration))
     morphs, phases, names = _pairs(seed, n_fields, body)
@@ -70,20 +73,25 @@ def run_config(spec: str, seed=0, n_fields=5, pairs=None, duration=None,
     wall = time.perf_counter() - t0
     return {"config": spec, "preset": name, "engine": p.engine,
             "nodes_per_edge": int(n) if p.engine == "mass_spring" else None,
-            "dt_factor": float(f), "dt": res.dt, "steps": res.steps, "metric": p.metric,
+            "volumetric_stiffness": bool(p.volumetric_stiffness), "dt_factor": float(f), "dt": res.dt, "steps": res.steps, "metric": p.metric,
             "duration": p.duration, "shortened": duration is not None, "body": body,
             "pairs": names, "fitness": [float(v) for v in res.fitness(p.metric)],
             "failed": int((~res.ok).sum()), "wall_s": wall, "arch": arch, "load": list(os.getloadavg())}
 
 
-def run_linear(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors") -> list:
+def run_linear(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors",
+               volumetric=False, poisson_ratio=None) -> list:
     """The physical preset's lattice linearised at rest (validation/lattice_linear.py) at each
     refinement n: the periodic peak-to-peak z of the free end at the drive frequency (the
-    linear z_amplitude) and the static gravity sag, per pair, with the wall time."""
+    linear z_amplitude) and the static gravity sag, per pair, with the wall time; volumetric:
+    with the lattice's volumetric term (of the material's nu, or poisson_ratio)."""
     import math
     from taichi_softbot import load_preset
     from taichi_softbot.validation.lattice_linear import linear_lattice
     base = load_preset("physical")
+    base = base.replace(volumetric_stiffness=volumetric or base.volumetric_stiffness)
+    if poisson_ratio is not None:
+        base = base.replace(poisson_ratio=float(poisson_ratio))
     morphs, phases, names = _pairs(seed, n_fields, body)
     if pairs:
         morphs, phases, names = morphs[:pairs], phases[:pairs], names[:pairs]
@@ -96,6 +104,8 @@ def run_linear(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors") -> 
             za = ll.periodic_z_amplitude(2 * math.pi / p.actuation_period)
             sag = ll.static_z(ll.gravity(p.gravity))
             rows.append({"pair": nm, "nodes_per_edge": int(n), "dofs": int(len(ll.free)),
+                         "volumetric_stiffness": bool(p.volumetric_stiffness),
+                         "poisson_ratio": float(p.poisson_ratio),
                          "z_amplitude_linear": float(za), "sag_z": float(sag),
                          "wall_s": time.perf_counter() - t0, "load": list(os.getloadavg())})
             print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
@@ -148,8 +158,9 @@ def _rel(a, b):
 
 def changes(rows) -> list:
     """Pair-by-pair relative changes: dt -> dt / 2 at each (preset, n), n -> n + 1 at dt."""
-    by = {(r["preset"], r["nodes_per_edge"], r["dt_factor"], r["duration"],
-           r.get("body", "authors")): r for r in rows}
+    by = {(r["preset"] + (" (volumetric)" if r.get("volumetric_stiffness") else ""),
+           r["nodes_per_edge"], r["dt_factor"], r["duration"], r.get("body", "authors")): r
+          for r in rows}
     out = []
     for (pr, n, f, d, bo), r in by.items():
         half = by.get((pr, n, f / 2, d, bo))
@@ -186,22 +197,32 @@ def main(argv=None) -> dict:
     ap.add_argument("--fem", metavar="NS", help="comma-separated n: the FE reference's "
                     "z_amplitude of the same pairs (validation/cases.py fem_z_amplitudes)")
     ap.add_argument("--poisson-ratio", type=float, metavar="NU",
-                    help="with --fem: the material's nu (default the preset's; the lattice has "
-                         "1/4 whatever is set)")
+                    help="with --fem, or --linear --volumetric: the material's nu (default the "
+                         "preset's; the lattice without its volumetric term has 1/4 whatever "
+                         "is set)")
+    ap.add_argument("--volumetric", action="store_true",
+                    help="the mass_spring lattice with its volumetric term (the material's nu)")
     a = ap.parse_args(argv)
     if a.fem and a.linear:
         sys.exit("error: --fem and --linear are separate studies; give one")
-    if a.poisson_ratio is not None and not (a.fem and 0.0 <= a.poisson_ratio < 0.5):
-        sys.exit("error: --poisson-ratio goes with --fem and must lie in [0, 0.5), not "
-                 f"{a.poisson_ratio}")
+    nu_ok = a.fem or (a.linear and a.volumetric)
+    if a.poisson_ratio is not None and not (nu_ok and 0.0 <= a.poisson_ratio < 0.5):
+        sys.exit("error: --poisson-ratio goes with --fem or --linear --volumetric and must lie "
+                 f"in [0, 0.5), not {a.poisson_ratio}")
+    if a.volumetric and a.fem:
+        sys.exit("error: --volumetric is the lattice's; the FE reference has the material's nu")
     if a.fem:
         rows = run_fem(_refinements(a.fem, "--fem"), a.seed, a.fields, a.pairs, a.body,
                        a.poisson_ratio)
         print(json.dumps({"fem": rows}, indent=1))
         return {"fem": rows}
     if a.linear:
-        rows = run_linear(_refinements(a.linear, "--linear"), a.seed, a.fields, a.pairs,
-                          a.body)
+        from taichi_softbot.errors import SoftbotError
+        try:
+            rows = run_linear(_refinements(a.linear, "--linear"), a.seed, a.fields, a.pairs,
+                              a.body, a.volumetric, a.poisson_ratio)
+        except SoftbotError as e:
+            sys.exit(f"error: {e}")
         print(json.dumps({"linear": rows}, indent=1))
         return {"linear": rows}
     rows = []
@@ -210,7 +231,8 @@ def main(argv=None) -> dict:
             rows = [json.loads(line) for line in fh if line.strip()]
     else:
         for spec in a.configs:
-            row = run_config(spec, a.seed, a.fields, a.pairs, a.duration, a.body, a.arch)
+            row = run_config(spec, a.seed, a.fields, a.pairs, a.duration, a.body, a.arch,
+                             a.volumetric)
             rows.append(row)
             if a.out:
                 with open(a.out, "a") as fh:

@@ -18,10 +18,10 @@ only along an edge or at a corner are not joined, docs/validation.md); "fem" is 
 "fem_previous" the one before, "fem_change" their relative difference. `lattice_linear` is
 the mass_spring lattice linearised at rest (validation/lattice_linear.py), which gives the
 engine's static values to 0.1% (its first mode to 1.5% of the engine's ring-down fit) in
-seconds to minutes at any `--nodes-per-edge`. `--poisson-ratio`
-sets the material's nu for the FE model, MPM and `lattice_linear_bulk` (the linearised
-lattice with a volumetric stiffness per cell that gives it the material's nu: a what-if; the
-engine's lattice has 1/4 whatever is set). With
+seconds to minutes at any `--nodes-per-edge`. `--volumetric off,on` runs the lattices
+without and with their volumetric term (preset volumetric_stiffness: the material's nu;
+without it the lattice has 1/4 whatever is set); `--poisson-ratio` sets the material's nu
+for the FE model, MPM and the lattices with the term. With
 --cache-dir every FE result and every engine value is kept as a file there and reused, so
 separate processes can fill it and a last run assembles it.
 """
@@ -42,11 +42,9 @@ from taichi_softbot.validation.cases import (QUANTITIES, fem_quantities,  # noqa
                                              project_quantities, reference_morphologies)
 
 # "lattice_linear": the mass_spring lattice linearised at rest (validation/lattice_linear.py),
-# the engine's own springs and masses solved directly, at any nodes_per_edge in minutes
-# "lattice_linear_bulk": the same with the springs at the material's shear modulus and a
-# volumetric stiffness per cell, so that it has the material's nu (a what-if: no engine has it)
-ENGINES = ("mass_spring", "mpm", "lattice_linear", "lattice_linear_bulk")
-LATTICES = ("mass_spring", "lattice_linear", "lattice_linear_bulk")
+# the engine's own springs, cells and masses solved directly, at any nodes_per_edge in minutes
+ENGINES = ("mass_spring", "mpm", "lattice_linear")
+LATTICES = ("mass_spring", "lattice_linear")
 
 
 def log(msg):
@@ -83,6 +81,12 @@ class Cache:
 def file_poisson_ratio(name: str) -> float:
     """The Poisson ratio of the preset file `name` (read once per process)."""
     return float(load_preset(name).poisson_ratio)
+
+
+@functools.lru_cache(maxsize=None)
+def file_volumetric(name: str) -> bool:
+    """Whether the preset file `name` turns the lattice's volumetric term on."""
+    return bool(load_preset(name).volumetric_stiffness)
 
 
 def component(result, q):
@@ -164,10 +168,12 @@ def project_tag(preset, engine):
         tag += "_joins-all"
     if engine in LATTICES and int(preset.nodes_per_edge) != 1:
         tag += f"_n{int(preset.nodes_per_edge)}"
+    uses_nu = engine == "mpm" or preset.volumetric_stiffness
+    if engine in LATTICES and preset.volumetric_stiffness != file_volumetric(preset.name):
+        tag += "_vol" if preset.volumetric_stiffness else "_novol"
     nu = float(preset.poisson_ratio)
-    if engine in ("mpm", "lattice_linear_bulk") and \
-            nu != file_poisson_ratio(preset.name):
-        tag += f"_nu{nu:g}"     # the lattice has 1/4 whatever is set; MPM uses it
+    if uses_nu and nu != file_poisson_ratio(preset.name):
+        tag += f"_nu{nu:g}"     # the plain lattice has 1/4 whatever is set; MPM uses it
     return tag
 
 
@@ -181,8 +187,7 @@ def linear_values(morphs, preset, cache, cached_only=False, engine="lattice_line
         r = cache.get(f"project_{tag}_{k}")
         if r is None and not cached_only:
             log(f"{engine} n={preset.nodes_per_edge} {k} ...")
-            r = cache.put(f"project_{tag}_{k}", linear_quantities(
-                m, preset, bulk=engine == "lattice_linear_bulk"))
+            r = cache.put(f"project_{tag}_{k}", linear_quantities(m, preset))
             log(f"{engine} {k}: {r['dofs']} DOFs, {r['seconds']:.0f} s")
         vals[k] = r or {}
         if r:
@@ -194,7 +199,7 @@ def project_values(morphs, preset, engine, cache, cached_only=False):
     """Engine values per morphology and quantity, batched over the morphologies not cached."""
     vals = {k: {} for k in morphs}
     cost = {}
-    if engine in ("lattice_linear", "lattice_linear_bulk"):
+    if engine == "lattice_linear":
         return linear_values(morphs, preset, cache, cached_only, engine)
     tag = project_tag(preset, engine)
     for q in QUANTITIES:
@@ -260,6 +265,7 @@ def cases_of(name, series, proj, preset, engine):
                "poisson_ratio": float(preset.poisson_ratio)}
         if engine in LATTICES:
             row["nodes_per_edge"] = int(preset.nodes_per_edge)
+            row["volumetric_stiffness"] = bool(preset.volumetric_stiffness)
         comp = component(fine, q)
         if comp is not None:
             row["component"] = "xyz"[comp]
@@ -282,9 +288,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="catheter_2 and the two blocks")
     ap.add_argument("--cases", help="comma-separated morphology names (see --list)")
     ap.add_argument("--engines", default="mass_spring,mpm",
-                    help="comma-separated engines (mass_spring, mpm, lattice_linear, "
-                         "lattice_linear_bulk), or 'none' "
-                         "(default mass_spring,mpm)")
+                    help="comma-separated engines (mass_spring, mpm, lattice_linear), or "
+                         "'none' (default mass_spring,mpm)")
     ap.add_argument("--preset", default="physical")
     ap.add_argument("--no-fem", action="store_true", help="engine values only")
     ap.add_argument("--refinements", default="1,2,3",
@@ -301,8 +306,12 @@ def main(argv=None):
                     help="the mass_spring lattice's joins (default: the preset's; 'all' is the "
                          "corner-node lattice, which joins edge and corner contacts)")
     ap.add_argument("--poisson-ratio", type=float, metavar="NU",
-                    help="the material's Poisson ratio for the FE model and MPM (default: the "
-                         "preset's; the mass_spring lattice has 1/4 whatever is set)")
+                    help="the material's Poisson ratio for the FE model, MPM and the lattices "
+                         "with their volumetric term (default: the preset's; without it the "
+                         "lattice has 1/4 whatever is set)")
+    ap.add_argument("--volumetric", metavar="MODES",
+                    help="the lattices without and/or with their volumetric term: off, on or "
+                         "off,on (default: the preset's volumetric_stiffness)")
     ap.add_argument("--nodes-per-edge", metavar="NS",
                     help="the lattices' refinements, comma-separated (default: the preset's)")
     ap.add_argument("--cache-dir", help="keep and reuse every result as files here")
@@ -347,8 +356,16 @@ def main(argv=None):
             if not ns or min(ns) < 1:
                 raise SoftbotError(f"--nodes-per-edge takes comma-separated integers >= 1, "
                                    f"not {args.nodes_per_edge!r}")
-        # (engine, its preset): the lattices at every n asked for, MPM once
-        runs = [(e, preset.replace(nodes_per_edge=n)) for e in engines
+        vols = [bool(preset.volumetric_stiffness)]
+        if args.volumetric is not None:
+            words = [v.strip() for v in args.volumetric.split(",")]
+            if not words or any(v not in ("off", "on") for v in words):
+                raise SoftbotError(f"--volumetric takes off, on or off,on, not "
+                                   f"{args.volumetric!r}")
+            vols = [v == "on" for v in words]
+        # (engine, its preset): the lattices at every n and volumetric mode asked for, MPM once
+        runs = [(e, preset.replace(nodes_per_edge=n, volumetric_stiffness=v)) for e in engines
+                for v in (vols if e in LATTICES else vols[:1])
                 for n in (ns if e in LATTICES else ns[:1])]
         cache = Cache(args.cache_dir)
         if args.fem_from:
@@ -356,7 +373,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         out = {"preset": preset.name, "fem_element": args.element, "fem_joins": args.joins,
                "lattice_joins": preset.joins,
-               "nodes_per_edge": ns,
+               "nodes_per_edge": ns, "volumetric_stiffness": vols,
                "poisson_ratio": float(preset.poisson_ratio),
                "refinements": refinements, "until": args.until,
                "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
@@ -364,7 +381,11 @@ def main(argv=None):
                "cases": [], "fem": {}, "project": {}, "cost": {}}
         proj = {}
         for e, p in runs:
-            key = e if len(ns) == 1 or e == "mpm" else f"{e}_n{p.nodes_per_edge}"
+            key = e
+            if e in LATTICES and len(vols) > 1:
+                key += "_vol" if p.volumetric_stiffness else "_plain"
+            if e in LATTICES and len(ns) > 1:
+                key += f"_n{p.nodes_per_edge}"
             proj[key], out["cost"][key] = project_values(morphs, p, e, cache, args.cached_only)
             out["project"][key] = proj[key]
         if not args.no_fem:
@@ -382,6 +403,7 @@ def main(argv=None):
     if not args.json:
         for c in out["cases"]:
             n = f" n={c['nodes_per_edge']}" if "nodes_per_edge" in c else ""
+            n += " vol" if c.get("volumetric_stiffness") else ""
             print(f"{c['morphology']:>20} {c['engine'] + n:>16} {c['quantity']:>12} "
                   f"project {fmt(c['project'])} fem {fmt(c['fem'])} err "
                   f"{pct(c['rel_error'])} (fem change {pct(c['fem_change'])})", file=sys.stderr)

@@ -59,6 +59,8 @@ def run_bench(arch: str = "cpu", quick: bool = False, repeats: int = 3,
     out["physical_wall_s"] = walls
 
     out["refinement"] = refinement_cost(arch, steps=50 if quick else 200)
+    out["volumetric"] = volumetric_cost(arch, steps=50 if quick else 200,
+                                        batch=8 if quick else 50)
 
     paper = load_preset("paper")
     sim = Simulator(paper, arch=arch)
@@ -101,6 +103,34 @@ def refinement_cost(arch: str = "cpu", steps: int = 200, ns=(1, 2), batch: int =
                       for n, v in per.items()}}
 
 
+def volumetric_cost(arch: str = "cpu", steps: int = 200, batch: int = 50) -> dict:
+    """What the lattice's volumetric term (preset volumetric_stiffness) costs on the physical
+    preset: voxel-steps per second and wall seconds per simulated second without and with it
+    (`batch` pairs of the three authors' SAMs, random phases); with it a step does more and
+    dt is smaller (stable_dt: the bulk modulus ratio, 1.67 at nu 0.35)."""
+    from .library import load_set
+    from .preset import load_preset
+    from .simulator import Simulator
+
+    authors = load_set("authors")
+    morphs = [authors[i % len(authors)] for i in range(batch)]
+    phases = np.random.default_rng(0).uniform(0, 1, (batch,) + authors[0].shape)
+    per = {}
+    for vol in (False, True):
+        p = load_preset("physical").replace(volumetric_stiffness=vol, settle_time=0.0)
+        dt = Simulator(p, arch=arch).time_step(morphs[:1])
+        p = p.replace(duration=dt * (steps - 1))
+        wall, res = _timed(Simulator(p, arch=arch), morphs, phases, 1)
+        per["on" if vol else "off"] = {
+            "dt": dt, "steps": res.steps, "wall_s": wall,
+            "voxel_steps_per_s": sum(m.n_voxels for m in morphs) * res.steps / wall,
+            "wall_s_per_simulated_s": wall / (res.steps * dt)}
+    on, off = per["on"], per["off"]
+    return {"batch": batch, "per_mode": per,
+            "throughput_ratio": on["voxel_steps_per_s"] / off["voxel_steps_per_s"],
+            "cost_ratio": on["wall_s_per_simulated_s"] / off["wall_s_per_simulated_s"]}
+
+
 def format_bench(res: dict) -> str:
     lines = [f"arch {res['arch']}, {res['machine']['cpus']} CPUs, load average before "
              f"{res['machine']['load_before'][0]:.2f}, after {res['machine']['load_after'][0]:.2f}"]
@@ -116,6 +146,14 @@ def format_bench(res: dict) -> str:
         lines.append(f"refinement ({rf['morphology']}, wall s per simulated s): {costs}; "
                      f"default n = {rf['default_nodes_per_edge']} costs "
                      f"{rf['default_vs_n1']:.3g}x n = 1")
+    vc = res.get("volumetric")
+    if vc:
+        lines.append(f"volumetric term (batch {vc['batch']}): "
+                     f"{vc['per_mode']['on']['voxel_steps_per_s']:.3g} voxel-steps/s with it, "
+                     f"{vc['throughput_ratio']:.2f}x without; dt "
+                     f"{vc['per_mode']['on']['dt']:.3g} s against "
+                     f"{vc['per_mode']['off']['dt']:.3g} s; {vc['cost_ratio']:.2f}x the wall "
+                     f"time per simulated second")
     pp = res["paper"]
     lines.append(f"paper preset ({pp['engine']}, {pp['steps']} steps): 450 pairs in "
                  f"{res['paper_batch_450_s']:.3f} s ({pp['voxel_steps_per_s']:.3g} voxel-steps/s)")

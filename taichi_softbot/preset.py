@@ -57,6 +57,10 @@ class Preset:
     # continuum's and Voxelyze's topology); "all": every voxel with a corner at a lattice
     # point (the corner-node lattice, which joins edge and corner contacts)
     joins: Literal["face", "all"] = "face"
+    # mass_spring: a volumetric stiffness per cell, (lambda - mu) V (J - (1 + s)^3)^2 / 2, with
+    # the springs at the shear modulus, so that the lattice has the material's Poisson ratio
+    # (needs poisson_ratio in [0.25, 0.5)); off: the central-force lattice's 1/4
+    volumetric_stiffness: bool = False
     collision_damping: float = 0.8      # floor and physical contact
     # Environment
     gravity: float = 0.0                # m/s^2 along -z (9.81 to switch on)
@@ -96,6 +100,13 @@ class Preset:
         if not (isinstance(self.nodes_per_edge, int) and 1 <= self.nodes_per_edge <= 8):
             raise PresetError(f"preset '{self.name}': nodes_per_edge must be an integer "
                               f"1..8, got {self.nodes_per_edge!r}")
+        if not isinstance(self.volumetric_stiffness, bool):
+            raise PresetError(f"preset '{self.name}': volumetric_stiffness must be true or "
+                              f"false, got {self.volumetric_stiffness!r}")
+        if self.volumetric_stiffness and not 0.25 <= self.poisson_ratio < 0.5:
+            raise PresetError(f"preset '{self.name}': volumetric_stiffness needs poisson_ratio "
+                              f"in [0.25, 0.5) (the springs alone give 0.25), got "
+                              f"{self.poisson_ratio}")
         if self.joins not in ("face", "all"):
             raise PresetError(f"preset '{self.name}': joins must be 'face' or 'all', got "
                               f"{self.joins!r}")

@@ -39,16 +39,24 @@ def test_periodic_response_tends_to_the_static_one_and_damping_is_second_order()
     assert damped < undamped and abs(damped / undamped - 1) < 2 * (w * tau) ** 2
 
 
-def test_linear_quantities_are_the_engines_at_n1():
+@pytest.mark.parametrize("volumetric", [False, True])
+def test_linear_quantities_are_the_engines_at_n1(volumetric):
     """The validation quantities of the linearised lattice (validation/lattice_linear.py) are the
-    engine's own: actuated tip and first z-bending mode from its time-stepped runs."""
+    engine's own: static sag, actuated tip and first z-bending mode from its time-stepped runs,
+    with and without the volumetric term (which must move the actuated bend: nu 0.35 against
+    the springs' 1/4)."""
     m = bimorph()
-    lin = linear_quantities(m, P)
-    proj, _ = project_quantities({"b": m}, P, "mass_spring",
-                                 quantities=("actuated_tip", "mode1_hz"))
+    p = P.replace(volumetric_stiffness=volumetric)
+    lin = linear_quantities(m, p)
+    proj, _ = project_quantities({"b": m}, p, "mass_spring",
+                                 quantities=("sag_z", "actuated_tip", "mode1_hz"))
+    assert lin["sag_z"] == pytest.approx(proj["b"]["sag_z"], rel=1e-4)
     assert np.allclose(lin["actuated_tip"], proj["b"]["actuated_tip"], rtol=0,
                        atol=5e-3 * np.abs(lin["actuated_tip"]).max())
     assert lin["mode1_hz"] == pytest.approx(proj["b"]["mode1_hz"], rel=5e-3)
+    if volumetric:
+        plain = linear_quantities(m, P)["actuated_tip"][2]
+        assert lin["actuated_tip"][2] / plain - 1 > 0.05      # measured +7.9%
 
 
 def test_iterative_solvers_equal_the_direct_one(monkeypatch):
@@ -80,9 +88,10 @@ def test_refined_lattice_bends_like_a_continuum_of_its_poisson_ratio():
           for nu in (0.25, 0.35)}
     assert abs(lat / fe[0.25] - 1) < 0.02              # measured -1.2%
     assert lat / fe[0.35] - 1 < -0.03                  # measured -4.6%
-    # the what-if lattice with the material's nu (springs at its shear modulus and a
-    # volumetric stiffness per cell) bends like the nu = 0.35 continuum instead
-    bulk = linear_quantities(m, P.replace(nodes_per_edge=3), bulk=True)["actuated_tip"][2]
+    # with the volumetric term (springs at the shear modulus, the rest of lambda per cell) it
+    # bends like the nu = 0.35 continuum instead
+    vol = P.replace(nodes_per_edge=3, volumetric_stiffness=True)
+    bulk = linear_quantities(m, vol)["actuated_tip"][2]
     assert abs(bulk / fe[0.35] - 1) < 0.015            # measured -0.8%
 
 

@@ -207,18 +207,12 @@ class LinearLattice:
         return f
 
 
-def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset,
-                   bulk: bool = False) -> LinearLattice:
-    """The lattice of (morph, phases) under `preset` (its nodes_per_edge) linearised at rest.
-
-    bulk: a what-if the engine does not have, to measure what it would gain. The springs
-    carry the shear modulus mu = E / (2 (1 + nu)) of the material (scaled by
-    1.25 / (1 + nu) from their E calibration, which gives nu = 1/4) and every cell a
-    volumetric stiffness (lambda - mu) V (theta - 3 s)^2 / 2, theta the cell's volumetric
-    strain from its 8 corners' trilinear gradients at the centre and s its drive strain:
-    under a homogeneous strain the lattice is then the isotropic material of (E, nu) for any
-    nu in [1/4, 1/2). The dashpot matrix C stays the plain lattice's (bulk is for the
-    undamped static and modal quantities)."""
+def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset) -> LinearLattice:
+    """The lattice of (morph, phases) under `preset` (its nodes_per_edge, and its volumetric
+    term where volumetric_stiffness is on) linearised at rest. The volumetric term
+    k (J - (1 + s)^3)^2 / 2 of a cell linearises to k (theta - 3 s)^2 / 2, theta the
+    cell's volumetric strain sum_c grad N_c . u_c (volumetric.py); its Kelvin-Voigt dashpot
+    goes into C the same way."""
     lat = build_lattice(morph.materials, morph.fixed, np.asarray(phases, dtype=float),
                         free_end_weights(morph, preset.free_end), preset)
     N = len(lat.mass)
@@ -249,20 +243,19 @@ def linear_lattice(morph: Morphology, phases: np.ndarray, preset: Preset,
     np.add.at(act, i, -fs)
     np.add.at(act, j, fs)
     act = act.ravel()
-    if bulk:
-        K, act = _with_bulk(lat, morph, np.asarray(phases, dtype=float), preset, K, act)
+    if len(lat.bulk_cell):
+        K, C, act = _with_volumetric(lat, preset, K, C, act)
     dof_ok = np.repeat((lat.mass > 0) & ~lat.fixed, 3)
     return LinearLattice(K, C, np.repeat(lat.mass, 3), np.flatnonzero(dof_ok), act,
                          lat.weight, N, lat.x0)
 
 
-def linear_quantities(morph: Morphology, preset: Preset, modes: int = 6,
-                      bulk: bool = False) -> dict:
+def linear_quantities(morph: Morphology, preset: Preset, modes: int = 6) -> dict:
     """The validation quantities (validation/cases.py) of the linearised lattice at the
     preset's nodes_per_edge: sag_z (m), actuated_tip (m, 3-vector: every active voxel at peak
     expansion, gravity off), mode1_hz (the mode of largest z modal mass, Hz), lowest_hz."""
     t0 = time.perf_counter()
-    ll = linear_lattice(morph, np.full(morph.shape, 0.25), preset, bulk)  # rest factor a cos(w t')
+    ll = linear_lattice(morph, np.full(morph.shape, 0.25), preset)  # rest factor a cos(w t')
     g = preset.gravity if preset.gravity > 0 else 9.81
     out = {"nodes_per_edge": int(preset.nodes_per_edge), "dofs": int(len(ll.free))}
     out["sag_z"] = float(ll.trace(ll.static(ll.gravity(g)))[2]) * preset.gravity / g
@@ -277,38 +270,26 @@ def linear_quantities(morph: Morphology, preset: Preset, modes: int = 6,
     return out
 
 
-def _with_bulk(lat, morph, phases, preset, K, act):
-    """K and the drive's load with the springs at the material's shear modulus and a
-    volumetric stiffness per cell (see linear_lattice's bulk)."""
-    from ..engines.mass_spring.lattice import CORNERS, cell_size, refine
+def _with_volumetric(lat, preset, K, C, act):
+    """K, C and the drive's load with the cells' volumetric term linearised at rest:
+    k b b^T (and c b b^T), b = d theta / d u the corners' gradients, and the drive's load
+    3 k s b (s the cell's complex rest factor, as the springs')."""
+    from ..engines.mass_spring.lattice import CORNERS, cell_size
 
-    n = int(preset.nodes_per_edge)
-    props = morph.properties(preset)
-    mats, _, ph, _, pr = refine(morph.materials, morph.fixed, phases,
-                                np.zeros(morph.shape), n, props)
-    filled = mats != 0                        # cells in np.argwhere order, as lat.corner_ids
-    nu = np.unique(pr.poisson_ratio[filled])
-    if len(nu) != 1 or not 0.25 <= nu[0] < 0.5:
-        raise SoftbotError(f"linear lattice bulk: one Poisson ratio in [0.25, 0.5) expected, "
-                           f"got {nu}")
-    nu = float(nu[0])
-    E = pr.youngs_modulus[filled]
-    mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
-    scale = 1.25 / (1 + nu)        # springs at E_s = 2.5 mu (their calibration gives nu 1/4)
-    K, act = K * scale, act * scale
     h = cell_size(preset)
     grad = (2 * CORNERS - 1) / (4 * h)                    # [8, 3] trilinear gradients, centre
-    ids = lat.corner_ids                                  # [V, 8], V in np.argwhere order
+    ids = lat.corner_ids[lat.bulk_cell]                   # [C, 8]
     dof = (3 * ids[:, :, None] + np.arange(3)).reshape(len(ids), 24)
     b = np.broadcast_to(grad.ravel(), dof.shape)          # d theta / d u
-    coef = (lam - mu) * h ** 3                            # [V]
     rows = np.repeat(dof, 24, axis=1).ravel()
     cols = np.tile(dof, (1, 24)).ravel()
-    vals = (coef[:, None, None] * b[:, :, None] * b[:, None, :]).reshape(-1)
-    Kb = sp.coo_matrix((vals, (rows, cols)), shape=K.shape).tocsr()
-    amp = pr.amplitude[filled]
-    phi = 2 * np.pi * ph[filled]
-    S = amp * np.cos(phi) + 1j * amp * np.sin(phi)        # the cell's rest factor, complex
+    bb = b[:, :, None] * b[:, None, :]
+
+    def assemble(coef):
+        vals = (coef[:, None, None] * bb).reshape(-1)
+        return sp.coo_matrix((vals, (rows, cols)), shape=K.shape).tocsr()
+
+    S = lat.bulk_act[:, 0] + 1j * lat.bulk_act[:, 1]      # the cell's rest factor, complex
     fb = np.zeros(K.shape[0], dtype=complex)
-    np.add.at(fb, dof.ravel(), ((coef * 3 * S)[:, None] * b).ravel())
-    return K + Kb, act + fb
+    np.add.at(fb, dof.ravel(), ((lat.bulk_k * 3 * S)[:, None] * b).ravel())
+    return K + assemble(lat.bulk_k), C + assemble(lat.bulk_c), act + fb

@@ -1,9 +1,10 @@
 """Reverse-mode gradient and forward-mode directional derivative of a mass_spring run.
 
 One model: every kernel here calls the engine's own physics (engine.py: `spring_force`,
-`rest_length`, `MassSpringEngine._node_update`, `_contact_force`, `drive_phase`) or its
-derivative written beside it (`spring_force_adjoint` in spring_pass.py,
-`_node_update_adjoint`, `_contact_force_adjoint`).
+`rest_length`, `MassSpringEngine._node_update`, `_contact_force`, `drive_phase`, the
+volumetric term's `cell_pressure`) or its derivative written beside it
+(`spring_force_adjoint` in spring_pass.py, `_node_update_adjoint`, `_contact_force_adjoint`,
+`cell_pressure_adjoint` in volumetric.py).
 
 * `MassSpringAdjoint` (the registered gradient): the forward pass is the engine's own run,
   recording every step's state x, v (and node forces when the floor is on) into time slots;
@@ -11,8 +12,8 @@ derivative written beside it (`spring_force_adjoint` in spring_pass.py,
   whole segment in one kernel, one serial task per pair, nodes in the reverse of the engine's
   order, each spring's adjoint computed once in registers and scattered without atomics.
 * `GeneratedMassSpringAdjoint`: the same gradient from Taichi's generated adjoints
-  (kernel.grad) of the split step (lattice_step.py: `contact_pass`, `spring_pass`,
-  `node_pass`), step by step on slots with adjoints; the reference the hand-written sweep is
+  (kernel.grad) of the split step (lattice_step.py: `contact_pass`, `cell_pass`,
+  `spring_pass`, `node_pass`), step by step on slots with adjoints; the reference the hand-written sweep is
   tested against (tests/test_mass_spring_adjoint.py).
 * `MassSpringJVP`: forward mode (ti.ad.FwdMode) through the split step.
 
@@ -32,9 +33,10 @@ import taichi as ti
 
 from ..adjoint import SegmentedAdjoint
 from ..base import NONFINITE, OK, BatchInput, flag_nonfinite, nan_after_failure, sample_times
+from .cell_pass import cell_pass
 from .contact_pass import contact_pass
 from .engine import N_NODE_PARAMS, MassSpringEngine
-from .lattice import _voxel_springs, cell_size, spring_constants
+from .lattice import _voxel_springs, cell_size, spring_constants, spring_modulus
 from .joins import check_joins, extra_node_capacity
 from .lattice_step import LatticeAD
 from .node_pass import node_pass
@@ -75,8 +77,10 @@ def _drive_map(lat, batch: BatchInput, preset, b: int, body_diagonals: bool):
     `batch` the batch on the cell canvas with its properties (`_cells`)."""
     vox = lat.cells
     E_v = batch.properties.youngs_modulus[b][tuple(vox.T)]
+    nu_v = batch.properties.poisson_ratio[b][tuple(vox.T)]
     amp_v = batch.properties.amplitude[b][tuple(vox.T)]
-    kvals = spring_constants(E_v, cell_size(preset), body_diagonals)
+    kvals = spring_constants(spring_modulus(E_v, nu_v, bool(preset.volumetric_stiffness)),
+                             cell_size(preset), body_diagonals)
     local, _ = _voxel_springs(body_diagonals)
     terms = []
     for q, (_, _, kind) in enumerate(local):
@@ -98,11 +102,12 @@ def _surface_index(vox, batch, sv_node, n_surf, b):
 
 
 def phase_grad(lats, batch: BatchInput, preset, g_drv, g_act=None, sv_node=None, n_surf=None,
-               body_diagonals=False) -> np.ndarray:
+               body_diagonals=False, g_bulk=None) -> np.ndarray:
     """d loss / d phase [B, nx, ny, nz] (per cycle) from the adjoints of the springs' drive
-    terms g_drv [B, S, 2] (in each lattice's spring order) and of the contact drive scales
-    g_act [B, U, 2] (a surface voxel's (a cos 2 pi phi, a sin 2 pi phi)); 0 on passive and
-    empty cells. With nodes_per_edge n > 1 a voxel's phase drives its n^3 cells: their
+    terms g_drv [B, S, 2] (in each lattice's spring order), of the contact drive scales
+    g_act [B, U, 2] (a surface voxel's (a cos 2 pi phi, a sin 2 pi phi)) and of the
+    volumetric cells' drive g_bulk [B, Cb, 2] (the same of a cell); 0 on passive and empty
+    cells. With nodes_per_edge n > 1 a voxel's phase drives its n^3 cells: their
     derivatives add up."""
     n_sub = int(preset.nodes_per_edge)
     batch = _cells(batch, preset)
@@ -121,6 +126,10 @@ def phase_grad(lats, batch: BatchInput, preset, g_drv, g_act=None, sv_node=None,
             m = _surface_index(vox, batch, sv_node, n_surf, b)
             np.add.at(gc, m, g_act[b, :n_surf[b], 0])
             np.add.at(gs, m, g_act[b, :n_surf[b], 1])
+        if g_bulk is not None:
+            cells = lats[b].bulk_cell
+            np.add.at(gc, cells, g_bulk[b, :len(cells), 0])
+            np.add.at(gs, cells, g_bulk[b, :len(cells), 1])
         phi = batch.phases[b][tuple(vox.T)]
         dphi = two_pi * amp * (-np.sin(two_pi * phi) * gc + np.cos(two_pi * phi) * gs)
         out[b][tuple(vox.T)] = np.where(amp != 0, dphi, 0.0)
@@ -128,10 +137,10 @@ def phase_grad(lats, batch: BatchInput, preset, g_drv, g_act=None, sv_node=None,
 
 
 def phase_tangent(lats, S: int, batch: BatchInput, preset, direction, sv_node=None,
-                  n_surf=None, body_diagonals=False):
+                  n_surf=None, body_diagonals=False, Cb: int = 1):
     """The forward map of `phase_grad`: a phase direction [B, nx, ny, nz] (cycles) -> the
-    tangents of the springs' drive terms [B, S, 2] and of the contact drive scales
-    [B, U, 2]."""
+    tangents of the springs' drive terms [B, S, 2], of the contact drive scales [B, U, 2]
+    and of the volumetric cells' drive [B, Cb, 2]."""
     n_sub = int(preset.nodes_per_edge)
     batch = _cells(batch, preset)
     if n_sub > 1:
@@ -139,6 +148,7 @@ def phase_tangent(lats, S: int, batch: BatchInput, preset, direction, sv_node=No
     B = batch.batch_size
     t_drv = np.zeros((B, S, 2))
     t_act = None if sv_node is None else np.zeros(sv_node.shape + (2,))
+    t_bulk = np.zeros((B, Cb, 2))
     two_pi = 2.0 * np.pi
     for b in range(B):
         vox, amp, terms = _drive_map(lats[b], batch, preset, b, body_diagonals)
@@ -155,7 +165,11 @@ def phase_tangent(lats, S: int, batch: BatchInput, preset, direction, sv_node=No
             m = _surface_index(vox, batch, sv_node, n_surf, b)
             t_act[b, :n_surf[b], 0] = tc[m]
             t_act[b, :n_surf[b], 1] = ts[m]
-    return t_drv, t_act
+        cells = lats[b].bulk_cell
+        if len(cells):
+            t_bulk[b, :len(cells), 0] = tc[cells]
+            t_bulk[b, :len(cells), 1] = ts[cells]
+    return t_drv, t_act, t_bulk
 
 
 # ---- runners --------------------------------------------------------------------------------
@@ -238,8 +252,9 @@ class _Segments(_Runner, SegmentedAdjoint):
         item = 8 if self.preset.precision == "f64" else 4
         B, N, S = e.batch_size, e.N, e.S
         real = B * N * (5 * 3 + N_NODE_PARAMS + 2) + B * S * 5 + 9 * B
-        real += e.sv_act.shape[1] * B * 9
-        ints = B * (N + 1 + S + e.sv_node.shape[1] + 2 * e.cand.shape[1] + 4)
+        real += e.sv_act.shape[1] * B * 9 + e.bulk_p.shape[1] * B * 4
+        ints = B * (N + 1 + S + e.sv_node.shape[1] + 2 * e.cand.shape[1] + 5 +
+                    8 * e.bulk_node.shape[1])
         n = real * item + ints * 4 + self.st.field_bytes()
         if self.ckpt is not None:
             n += self.ckpt.count * B * N * 6 * item
@@ -363,8 +378,9 @@ class MassSpringAdjoint(_Segments):
         e, st = self.eng, self.st
         sv, nsurf = self._contact_lists()
         g_act = st.gsv.to_numpy() if e._collide else None
+        g_bulk = st.gsb.to_numpy() if e._bulk else None
         return phase_grad(self.lats, batch, self.preset, st.gsp.to_numpy(), g_act, sv, nsurf,
-                          e.body_diagonals)
+                          e.body_diagonals, g_bulk)
 
 
 class GeneratedMassSpringAdjoint(_Segments):
@@ -380,7 +396,7 @@ class GeneratedMassSpringAdjoint(_Segments):
         ad = self.ad
         self.live = np.where(ok, OK, NONFINITE).astype(np.int32)   # failed pairs are skipped
         ad.status.from_numpy(self.live)
-        for fld in (ad.x, ad.v, ad.f, ad.drv, ad.sv_act):
+        for fld in (ad.x, ad.v, ad.f, ad.drv, ad.sv_act, ad.bulk_q):
             fld.grad.fill(0.0)
 
     def begin_segment(self, n0, m):
@@ -393,10 +409,13 @@ class GeneratedMassSpringAdjoint(_Segments):
         self.ad.inject(j, np.ascontiguousarray(g, dtype=self._fp()))
 
     def step_grad(self, n, j):
-        """The adjoint of step n (slot j -> j + 1): node update, then springs and contacts."""
+        """The adjoint of step n (slot j -> j + 1): node update, then springs, volumetric term
+        and contacts."""
         ad = self.ad
         node_pass.grad(ad, j, j + 1, n, *self.args, False)
         spring_pass.grad(ad, j, j)
+        if ad.bulk:
+            cell_pass.grad(ad, j, j)
         if ad.collide:
             contact_pass.grad(ad, j, j)
 
@@ -404,13 +423,14 @@ class GeneratedMassSpringAdjoint(_Segments):
         e, ad = self.eng, self.ad
         sv, nsurf = self._contact_lists()
         g_act = ad.sv_act.grad.to_numpy() if ad.collide else None
+        g_bulk = ad.bulk_q.grad.to_numpy() if ad.bulk else None
         return phase_grad(self.lats, batch, self.preset, ad.drv.grad.to_numpy(), g_act, sv,
-                          nsurf, e.body_diagonals)
+                          nsurf, e.body_diagonals, g_bulk)
 
 
 class MassSpringJVP(_Runner):
     """Fitness and its directional derivative along a phase direction, by Taichi's forward
-    mode (ti.ad.FwdMode) through the split step (contacts, springs, nodes): one pass, two
+    mode (ti.ad.FwdMode) through the split step (contacts, volumetric term, springs, nodes): one pass, two
     state slots (memory independent of the run's length)."""
 
     def __init__(self, preset, batch_size: int, canvas, steps: int):
@@ -441,8 +461,9 @@ class MassSpringJVP(_Runner):
         sample_at = {n: k for k, n in enumerate(samples)}
         tr = self._trace_field(len(samples))
         sv, nsurf = self._contact_lists()
-        t_drv, t_act = phase_tangent(lats, ad.S, batch, p, np.asarray(direction, np.float64),
-                                     sv, nsurf, e.body_diagonals)
+        t_drv, t_act, t_bulk = phase_tangent(lats, ad.S, batch, p,
+                                             np.asarray(direction, np.float64), sv, nsurf,
+                                             e.body_diagonals, ad.Cb)
         # tangents zero but for the drive terms', set outside forward mode (Taichi's own copy
         # kernels cannot run inside it)
         fp = np.float32 if p.precision == "f32" else np.float64
@@ -452,6 +473,7 @@ class MassSpringJVP(_Runner):
         ad.drv.dual.from_numpy(t_drv.astype(fp))
         ad.sv_act.dual.from_numpy((t_act if t_act is not None
                                    else np.zeros(ad.sv_act.shape + (2,))).astype(fp))
+        ad.bulk_q.dual.from_numpy(t_bulk.astype(fp))
         ad.start()
         cfg = ti.lang.impl.current_cfg()
         scalarize = cfg.force_scalarize_matrix

@@ -19,6 +19,7 @@ from .. import ENGINES
 from ..base import (NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, drive_phase,
                    pair_loop_spread)
 from .joins import check_joins, extra_node_capacity, extra_spring_capacity
+from .volumetric import SIGNS, cell_pressure, corner_push, rest_volume
 from .lattice import (BODY_DIRS, EDGE_DIRS, FACE_DIRS, build_lattice, cell_size,
                       contact_candidates, stable_dt)
 
@@ -67,7 +68,7 @@ class MassSpringEngine(SteppedEngine):
     gpu_engine = "mass_spring_nodes"   # the same model in a (pair, node) layout, for GPUs
     # capabilities.FEATURES it models: free bodies (its floor holds them), per-voxel E (palette
     # or <Stiffness>), density, signed drive strain and per-node friction; the lattice's
-    # Poisson ratio is 1/4 whatever the material's
+    # Poisson ratio is 1/4 whatever the material's, the material's with volumetric_stiffness
     supports = frozenset({"free_body", "several_ctes", "palette", "per_voxel_stiffness"})
 
     def __init__(self, preset, batch_size: int, canvas, body_diagonals: bool = False,
@@ -115,6 +116,13 @@ class MassSpringEngine(SteppedEngine):
         self.other = ti.field(ti.i32, shape=(B, S))
         # spring parameters: k, c, l0, l0 * act_sin, l0 * act_cos
         self.sp = ti.Vector.field(5, float, shape=(B, S))
+        # volumetric term (volumetric_stiffness): per pair the cells that carry it, their 8
+        # corner nodes and (k, c, a cos 2 pi phi, a sin 2 pi phi) (volumetric.py)
+        self._bulk = bool(preset.volumetric_stiffness)
+        Cb = nx * ny * nz if self._bulk else 1
+        self.n_bulk = ti.field(ti.i32, shape=B)
+        self.bulk_node = ti.Vector.field(8, ti.i32, shape=(B, Cb))
+        self.bulk_p = ti.Vector.field(4, float, shape=(B, Cb))
         self.status = ti.field(ti.i32, shape=B)
         self.fail_step = ti.field(ti.i32, shape=B)
         self.trace_now = ti.Vector.field(3, float, shape=B)
@@ -157,7 +165,7 @@ class MassSpringEngine(SteppedEngine):
         props = batch.voxel_properties(self.preset)
         filled = batch.materials != 0
         return stable_dt(self.preset, props.youngs_modulus[filled], props.density[filled],
-                         self.body_diagonals)
+                         self.body_diagonals, props.poisson_ratio[filled])
 
     def _pack(self, batch: BatchInput):
         """Build every pair's lattice in numpy and upload it (fields keep their shapes);
@@ -177,6 +185,10 @@ class MassSpringEngine(SteppedEngine):
         sp = np.zeros((B, S, 5))
         n_nodes = np.zeros(B, dtype=np.int32)
         x0 = np.zeros((B, N, 3))
+        Cb = self.bulk_node.shape[1]
+        n_bulk = np.zeros(B, dtype=np.int32)
+        bulk_node = np.zeros((B, Cb, 8), dtype=np.int32)
+        bulk_p = np.zeros((B, Cb, 4))
         mass = np.zeros((B, N))
         weight = np.zeros((B, N))
         L, Lc = p.voxel_size, self.L_cell
@@ -215,6 +227,10 @@ class MassSpringEngine(SteppedEngine):
             sp[b, :n, 3] = lat.l0 * lat.act_sin
             sp[b, :n, 4] = lat.l0 * lat.act_cos
             x0[b, :nb] = lat.x0
+            if self._bulk:
+                nc = n_bulk[b] = len(lat.bulk_cell)
+                bulk_node[b, :nc] = lat.corner_ids[lat.bulk_cell]
+                bulk_p[b, :nc] = np.column_stack([lat.bulk_k, lat.bulk_c, lat.bulk_act])
             mass[b, :nb] = m
             weight[b, :nb] = lat.weight
         if self._collide:
@@ -229,6 +245,9 @@ class MassSpringEngine(SteppedEngine):
         self.mass.from_numpy(mass.astype(fp))
         self.weight.from_numpy(weight.astype(fp))
         self.n_nodes.from_numpy(n_nodes)
+        self.n_bulk.from_numpy(n_bulk)
+        self.bulk_node.from_numpy(bulk_node)
+        self.bulk_p.from_numpy(bulk_p.astype(fp))
         self._reset()
         self._lats = lats                 # node layout of each pair (voxel_centres reads it)
         self._packs += 1
@@ -371,6 +390,39 @@ class MassSpringEngine(SteppedEngine):
                     self.f[b, n2[a]] = self.f[b, n2[a]] + fv
 
     @ti.func
+    def _cell_gradient(self, b, nodes):
+        """The columns of a cell's deformation gradient F and of its rate, from its 8 corner
+        nodes now (volumetric.py)."""
+        z = ti.Vector([0.0, 0.0, 0.0])
+        f0, f1, f2, d0, d1, d2 = z, z, z, z, z, z
+        for c in ti.static(range(8)):
+            xc = self.x[b, nodes[c]]
+            vc = self.v[b, nodes[c]]
+            f0 += SIGNS[c][0] * xc
+            f1 += SIGNS[c][1] * xc
+            f2 += SIGNS[c][2] * xc
+            d0 += SIGNS[c][0] * vc
+            d1 += SIGNS[c][1] * vc
+            d2 += SIGNS[c][2] * vc
+        g = ti.static(0.25 / self.L_cell)
+        return f0 * g, f1 * g, f2 * g, d0 * g, d1 * g, d2 * g
+
+    @ti.func
+    def _bulk_forces(self, b, sn, cs):
+        """The volumetric term's forces from the start-of-step state, added into f at every
+        corner of every cell that carries it (volumetric.py), cell by cell."""
+        g = ti.static(0.25 / self.L_cell)
+        for u in range(self.n_bulk[b]):
+            nodes = self.bulk_node[b, u]
+            q = self.bulk_p[b, u]
+            f0, f1, f2, d0, d1, d2 = self._cell_gradient(b, nodes)
+            p, c0, c1, c2 = cell_pressure(f0, f1, f2, d0, d1, d2, q[0], q[1],
+                                          rest_volume(q[2], q[3], sn, cs))
+            pg = p * g
+            for c in ti.static(range(8)):
+                self.f[b, nodes[c]] = self.f[b, nodes[c]] - corner_push(c, c0, c1, c2, pg)
+
+    @ti.func
     def _node_update(self, xi, vi, fi, npar, dt, g, floor_z):
         """New (x, v) of a movable node from its start-of-step state and total spring (and
         contact) force fi: external forces (gravity, drag, floor), then symplectic Euler.
@@ -454,6 +506,8 @@ class MassSpringEngine(SteppedEngine):
         sn, cs = drive_phase(n, dt, settle, omega)
         if ti.static(self._collide):
             self._collisions(b, sn, cs)
+        if ti.static(self._bulk):
+            self._bulk_forces(b, sn, cs)
         # One pass over the nodes in index order. Node i's springs go to higher nodes j, so when
         # i is reached every spring to a lower node has already scattered its force into f[i];
         # after i's own springs f[i] is complete and i can move at once: no spring of this step
@@ -558,10 +612,17 @@ class MassSpringEngine(SteppedEngine):
                     ext = (self.x[b, self.other[b, s]] - self.x[b, i]).norm() - (
                         q[2] + q[3] * sn + q[4] * cs)
                     ee += 0.5 * q[0] * ext * ext
+            if ti.static(self._bulk):
+                for u in range(self.n_bulk[b]):
+                    q = self.bulk_p[b, u]
+                    f0, f1, f2, _, _, _ = self._cell_gradient(b, self.bulk_node[b, u])
+                    dj = f0.dot(f1.cross(f2)) - rest_volume(q[2], q[3], sn, cs)
+                    ee += 0.5 * q[0] * dj * dj
             self.energies[b] = ti.Vector([ek, ee, eg])
 
     def energy(self) -> np.ndarray:
-        """[B, 3]: kinetic, spring and gravitational energy (J, gravity from z = 0) now."""
+        """[B, 3]: kinetic, elastic (springs and volumetric term) and gravitational energy (J,
+        gravity from z = 0) now."""
         p = self.preset
         self._energy(self.n_done * self.dt - p.settle_time, 2 * math.pi / p.actuation_period,
                      p.gravity)

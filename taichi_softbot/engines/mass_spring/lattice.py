@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...errors import SimulationError
 from ...materials import voxel_properties
 from .joins import corner_nodes
 
@@ -43,6 +44,36 @@ def spring_constants(E, L, body_diagonals: bool = False):
         return kf_sum / 2, kf_sum / 2, 3 * kf_sum / 8
     k_sum = 0.4 * E * L  # K_e = K_f = K, E = 2.5 K / L
     return k_sum / 4, k_sum / 2, np.zeros_like(E)
+
+
+def lame(E, nu):
+    """(mu, lambda) of an isotropic material of Young's modulus E (Pa) and Poisson ratio nu."""
+    E, nu = np.asarray(E, dtype=np.float64), np.asarray(nu, dtype=np.float64)
+    return E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+
+
+def spring_modulus(E, nu, volumetric: bool):
+    """The modulus the springs are calibrated to (spring_constants), Pa: E itself (the
+    lattice then has nu = 1/4), or with the volumetric term 2.5 mu = 1.25 E / (1 + nu), so
+    that the springs carry the material's shear modulus mu and the cells' volumetric
+    stiffness (lambda - mu) the rest of lambda (the springs give lambda = mu)."""
+    E = np.asarray(E, dtype=np.float64)
+    return 1.25 * E / (1 + np.asarray(nu, dtype=np.float64)) if volumetric else E
+
+
+def volumetric_modulus(E, nu):
+    """lambda - mu (Pa): the cells' volumetric stiffness per unit volume (0 at nu = 1/4)."""
+    mu, lam = lame(E, nu)
+    return lam - mu
+
+
+def bulk_modulus_ratio(nu, volumetric: bool):
+    """The lattice's bulk modulus over that of the springs alone at the same E:
+    (E / (3 (1 - 2 nu))) / (2 E / 3) = 1 / (2 (1 - 2 nu)) with the volumetric term (1.67 at
+    nu = 0.35, 5 at 0.45), else 1. It is the factor on a lone cell's stiffest mode (its
+    breathing mode is pure dilatation), which binds the time step (stable_dt)."""
+    nu = np.asarray(nu, dtype=np.float64)
+    return 0.5 / (1 - 2 * nu) if volumetric else np.ones_like(nu)
 
 
 def max_spring_stiffness(E_max: float, L: float, body_diagonals: bool = False) -> float:
@@ -94,6 +125,14 @@ class Lattice:
     k_node_max: float       # largest spring stiffness
     n_voxels: int
     c_mat: np.ndarray = None  # [S] Kelvin-Voigt dashpot of the material, N s/m (tau k)
+    # volumetric term (preset volumetric_stiffness; empty without): the cells that carry it
+    # (rows of cells / corner_ids), their stiffness (lambda - mu) V (N m), its Kelvin-Voigt
+    # dashpot tau (lambda - mu) V (N m s) and their drive coefficients (a cos 2 pi phi,
+    # a sin 2 pi phi): the cell's rest volume ratio is (1 + a sin(w t' + 2 pi phi))^3
+    bulk_cell: np.ndarray = None    # [C] int
+    bulk_k: np.ndarray = None       # [C]
+    bulk_c: np.ndarray = None       # [C]
+    bulk_act: np.ndarray = None     # [C, 2]
     cells: np.ndarray = None        # [V, 3] the filled cells (np.argwhere order)
     corner_ids: np.ndarray = None   # [V, 8] the node at each corner of each cell (CORNERS order)
     n_grid: int = 0                 # grid nodes (one per lattice point); further copies after
@@ -159,9 +198,16 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
     # face-joined group of cells around it (joins "face", see joins.py)
     vox, corner_ids, point = corner_nodes(filled, preset.joins)
     N = len(point)
-    # per-voxel material values: E (Pa), density, signed drive strain. The lattice's Poisson
-    # ratio is 1/4 whatever the material's (see spring_constants): it is not read here.
+    # per-voxel material values: E (Pa), Poisson ratio, density, signed drive strain. The
+    # springs alone give nu = 1/4 (see spring_constants); with the volumetric term they carry
+    # the shear modulus and each cell the rest of the material's lambda
+    volumetric = bool(getattr(preset, "volumetric_stiffness", False))
     E_v = props.youngs_modulus[filled]
+    nu_v = props.poisson_ratio[filled]
+    if volumetric and len(nu_v) and not (np.all(nu_v >= 0.25) and np.all(nu_v < 0.5)):
+        bad = nu_v[(nu_v < 0.25) | (nu_v >= 0.5)][0]
+        raise SimulationError(f"volumetric_stiffness needs every material's Poisson ratio in "
+                              f"[0.25, 0.5), got {bad:g}")
     rho_v = props.density[filled]
     m_v = rho_v * L ** 3
     amp_v = props.amplitude[filled]
@@ -205,7 +251,7 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
     # (voxel_body), not of this lattice. Two voxels meeting only along an edge share no
     # node under face joins, so each keeps its own spring on that edge.
     local, dirs = _voxel_springs(body_diagonals)
-    ke, kf, kb = spring_constants(E_v, L, body_diagonals)
+    ke, kf, kb = spring_constants(spring_modulus(E_v, nu_v, volumetric), L, body_diagonals)
     kvals = [ke, kf, kb]
     tau_v = kelvin_voigt_time(E_v, preset) if len(E_v) else np.zeros(0)
     # the voxel's signed strain amplitude a_v (CTE times the temperature swing): a shared
@@ -250,12 +296,19 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
     c = 2 * preset.bond_damping * np.sqrt(mu * k)
     c_mat = CM[keep]
     x0 = L * np.stack(np.unravel_index(point, shape_n), axis=1).astype(np.float64)
+    # the volumetric term of every cell that can move (not all 8 corners clamped) and is
+    # stiffer than the springs alone (nu > 1/4)
+    kb_v = volumetric_modulus(E_v, nu_v) * L ** 3 if volumetric else np.zeros(V)
+    bulk = np.flatnonzero((kb_v > 0) & ~fixed_n[corner_ids].all(axis=1)) if V else \
+        np.zeros(0, dtype=np.int64)
     return Lattice(x0=x0, mass=mass, fixed=fixed_n, ground_c=ground_c, area_pos=area_pos,
                    area_neg=area_neg, weight=w, mu_s=mu_s, mu_d=mu_d,
                    springs=np.stack([node_i, node_j], axis=1).astype(np.int32), k=k, c=c, l0=l0,
                    act_sin=act_sin, act_cos=act_cos,
                    k_node_max=float(K.max()) if K.size else 0.0, n_voxels=int(V),
                    c_mat=c_mat, cells=vox, corner_ids=corner_ids, n_grid=n_grid,
+                   bulk_cell=bulk, bulk_k=kb_v[bulk], bulk_c=(tau_v * kb_v)[bulk],
+                   bulk_act=np.stack([cphi[bulk], sphi[bulk]], axis=1),
                    voxel_spring=index[inv].reshape(len(local), V).T if V else
                    np.zeros((0, len(local)), dtype=np.int64))
 
@@ -265,19 +318,26 @@ def _corner_index(offset) -> int:
     return int(4 * offset[0] + 2 * offset[1] + offset[2])
 
 
-def stable_dt(preset, youngs_moduli, densities, body_diagonals: bool = False) -> float:
+def stable_dt(preset, youngs_moduli, densities, body_diagonals: bool = False,
+              poisson_ratios=None) -> float:
     """dt_fraction / (2 pi sqrt(k_max / m_min)): the stiffest spring the batch's voxels can
     build (an edge shared by 4 cells of the largest E) against the lightest node (a lone cell
     corner of the smallest density, m / 8); with a Kelvin-Voigt material also
     dt_fraction / (KV_RATE tau k_max / m_min), the explicit limit of its dashpots (their
-    fastest rate grows as 1 / cell^2: dt ~ 1/n^2 where it binds). youngs_moduli, densities:
-    the values of the batch's filled voxels (Pa, kg/m^3)."""
+    fastest rate grows as 1 / cell^2: dt ~ 1/n^2 where it binds). With the volumetric term
+    k_max grows by the bulk modulus ratio (bulk_modulus_ratio: 1.67 at nu = 0.35; dt falls
+    as 1 / (1 - 2 nu) where the dashpots bind, without bound towards incompressibility).
+    youngs_moduli, densities, poisson_ratios: the values of the batch's filled voxels (Pa,
+    kg/m^3, -; None: the preset's ratio)."""
     if preset.dt is not None:
         return float(preset.dt)
     Es = np.asarray(youngs_moduli, dtype=np.float64).ravel()
     rhos = np.asarray(densities, dtype=np.float64).ravel()
+    nus = np.broadcast_to(preset.poisson_ratio if poisson_ratios is None else
+                          np.asarray(poisson_ratios, dtype=np.float64).ravel(), Es.shape)
     L = cell_size(preset)
-    k_max = max_spring_stiffness(float(Es.max()), L, body_diagonals)
+    ratio = bulk_modulus_ratio(nus, bool(getattr(preset, "volumetric_stiffness", False)))
+    k_max = max_spring_stiffness(float(Es.max()), L, body_diagonals) * float(ratio.max())
     m_min = float(rhos.min()) * L ** 3 / 8
     dt = preset.dt_fraction / (2 * math.pi * math.sqrt(k_max / m_min))
     tau = float(np.max(kelvin_voigt_time(Es, preset)))
@@ -291,7 +351,10 @@ def stable_dt(preset, youngs_moduli, densities, body_diagonals: bool = False) ->
 # by nothing, as face joins leave a piece held only at an edge or a corner; n = 1,
 # tau = 6.8e-4 s, 8000 steps) is stable at 0.765 / (tau k_max / m_min) and unstable at 0.81 /
 # (the clamped 20x8x8 block: stable at 1.125 /, unstable at 1.35 /). KV_RATE 1.3 keeps
-# dt_fraction = 0.9 of the lone voxel's 0.77 /.
+# dt_fraction = 0.9 of the lone voxel's 0.77 /. With the volumetric term a lone voxel's
+# stiffest mode (its breathing mode, pure dilatation) stiffens by bulk_modulus_ratio, which
+# k_max carries: the lone voxel's linearised step is then unstable at 1.15 times the rule's dt
+# for every nu in [0.35, 0.49], as without it (tests/test_volumetric.py).
 KV_RATE = 1.3
 
 

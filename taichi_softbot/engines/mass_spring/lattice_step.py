@@ -8,6 +8,8 @@ v[slot, b, n], f[slot, b, n] (step j: slot j -> slot j + 1) that never read what
 overwrite, which is what Taichi's reverse mode needs:
 
 * `contacts`: the self-collision forces from slot j, added into f[j];
+* `cell_pass` (cell_pass.py): with volumetric_stiffness, the cells' volumetric forces from
+  slot j, added into f[j];
 * `spring_pass` (spring_pass.py): the spring forces from slot j, added into f[j] (each spring
   once, from the lattice's spring list: its two nodes, whatever the node layout);
 * `nodes`: the node update (external forces, drag, floor, symplectic Euler) under f[j].
@@ -20,6 +22,7 @@ import taichi as ti
 
 from ..base import drive_phase
 from .engine import N_NODE_PARAMS, MassSpringEngine
+from .cell_pass import cell_pass
 from .contact_pass import contact_pass
 from .node_pass import node_pass
 from .spring_pass import spring_pass
@@ -58,6 +61,8 @@ class LatticeAD:
         self.slots = slots
         self.grad, self.dual = bool(grad), bool(dual)
         self.collide = eng._collide
+        self.bulk = eng._bulk
+        self.Cb = eng.bulk_node.shape[1]
         B, N, S = self.B, self.N, self.S
         kw = dict(needs_grad=self.grad, needs_dual=self.dual)
         self.x = ti.Vector.field(3, float, shape=(slots, B, N), **kw)
@@ -74,6 +79,8 @@ class LatticeAD:
         self.fail_step = ti.field(ti.i32, shape=B)
         U = eng.sv_act.shape[1]
         self.sv_act = ti.Vector.field(2, float, shape=(B, U), **kw)     # contact drive
+        # the cells' drive (a cos 2 pi phi, a sin 2 pi phi) of the volumetric term
+        self.bulk_q = ti.Vector.field(2, float, shape=(B, self.Cb), **kw)
         cfg = ti.lang.impl.current_cfg()
         # on a CPU with few threads (or one pair) a serial task beats contended atomics
         self.serial = cfg.arch in (ti.x64, ti.arm64) and (B <= 2 or cfg.cpu_max_num_threads <= 2)
@@ -84,7 +91,7 @@ class LatticeAD:
         B, N, S, T = self.B, self.N, self.S, self.slots
         per = 2 if (self.grad or self.dual) else 1
         n = T * B * N * 9 * per + B * S * (3 + 2 * per) + B * N * N_NODE_PARAMS
-        n += 2 * self.tab.shape[0] + self.sv_act.shape[1] * B * 2 * per
+        n += 2 * self.tab.shape[0] + (self.sv_act.shape[1] + self.Cb) * B * 2 * per
         return int(n * item + 8 * B * S + 12 * B)
 
     # ---- set-up -------------------------------------------------------------------------
@@ -97,14 +104,16 @@ class LatticeAD:
         self.n_springs.from_numpy(count)
         self.spk.from_numpy(spk.astype(fp))
         self.drv.from_numpy(drv.astype(fp))
-        self._copy_params(self.eng.nodep, self.eng.sv_act)
+        self._copy_params(self.eng.nodep, self.eng.sv_act, self.eng.bulk_p)
 
     @ti.kernel
-    def _copy_params(self, nodep: ti.template(), sv_act: ti.template()):
+    def _copy_params(self, nodep: ti.template(), sv_act: ti.template(), bulk_p: ti.template()):
         for b, i in nodep:
             self.nodep[b, i] = nodep[b, i]
         for b, u in sv_act:
             self.sv_act[b, u] = sv_act[b, u]
+        for b, u in bulk_p:
+            self.bulk_q[b, u] = ti.Vector([bulk_p[b, u][2], bulk_p[b, u][3]])
 
     @ti.kernel
     def drive_table(self, n0: ti.i32, count: ti.i32, dt: float, settle: float, omega: float):
@@ -126,12 +135,14 @@ class LatticeAD:
                 self.f.dual[a, b, i] = ti.Vector([0.0, 0.0, 0.0])
 
     def step(self, n: int, j: int, args, clear: bool = False) -> int:
-        """Step n (drive-table row j) on two slots, n % 2 -> the other: contacts, springs,
-        node update (args: dt, g, lim2, floor_z); clear: zero the used force
+        """Step n (drive-table row j) on two slots, n % 2 -> the other: contacts, volumetric
+        term, springs, node update (args: dt, g, lim2, floor_z); clear: zero the used force
         slot afterwards (in forward mode the node kernel clears it). Returns the new slot."""
         a, c = n % 2, 1 - n % 2
         if self.collide:
             contact_pass(self, a, j)
+        if self.bulk:
+            cell_pass(self, a, j)
         spring_pass(self, a, j)
         node_pass(self, a, c, n, *args, True)
         if clear:

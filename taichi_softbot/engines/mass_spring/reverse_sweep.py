@@ -11,7 +11,8 @@ the other way, highest first, on one running adjoint (ax, av) of the state:
 * then node i's springs (i, j), j > i: j's force adjoint gf[j] is already known, so each
   spring's adjoint (`spring_force_adjoint`, driven by gf[i] - gf[j]) is added to node j's
   running adjoint in place and node i's in registers; its drive terms' adjoints go to gsp;
-* then the self-collision candidates (`_contact_force_adjoint`), all gf being known.
+* then the self-collision candidates (`_contact_force_adjoint`) and the cells' volumetric
+  term (`cell_pressure_adjoint`, volumetric.py), all gf being known.
 
 No atomics (one task per pair); the state of every step comes from the slots the engine's
 recording run filled (x, v; the node forces too when the floor needs them).
@@ -21,14 +22,15 @@ import taichi as ti
 from ..base import OK, drive_phase, pair_loop_spread
 from .engine import NP_INV_M, MassSpringEngine
 from .spring_pass import spring_force_adjoint
+from .volumetric import SIGNS, cell_pressure_adjoint, slot_cell_gradient
 
 
 @ti.data_oriented
 class LatticeReverse:
     """Slots x, v [slots, B, N] (and f when the floor is on) filled by the engine's recording
     run, the running state adjoint ax, av [B, N], the force adjoint gf [B, N], and the drive
-    adjoints gsp [B, S] (of each spring's l0 A, l0 B) and gsv [B, U] (of each surface voxel's
-    a cos 2 pi phi, a sin 2 pi phi)."""
+    adjoints gsp [B, S] (of each spring's l0 A, l0 B), gsv [B, U] (of each surface voxel's
+    a cos 2 pi phi, a sin 2 pi phi) and gsb [B, Cb] (the same of each volumetric cell's)."""
 
     def __init__(self, eng: MassSpringEngine, slots: int):
         self.eng = eng
@@ -37,6 +39,7 @@ class LatticeReverse:
         self.slots = slots
         self.keep_force = eng._floor            # the free update vn is needed on the floor
         self.collide = eng._collide
+        self.bulk = eng._bulk
         # a node's values side by side (one place per node): the sweep reads them together
         self.x = ti.Vector.field(3, float)
         self.v = ti.Vector.field(3, float)
@@ -48,6 +51,7 @@ class LatticeReverse:
         ti.root.dense(ti.ij, (B, N)).place(self.ax, self.av, self.gf)
         self.gsp = ti.Vector.field(2, float, shape=(B, eng.S))
         self.gsv = ti.Vector.field(2, float, shape=eng.sv_act.shape)
+        self.gsb = ti.Vector.field(2, float, shape=eng.bulk_node.shape)
         self.live = ti.field(ti.i32, shape=B)
         self._spread = pair_loop_spread()
 
@@ -56,11 +60,12 @@ class LatticeReverse:
         B, N = self.B, self.N
         n = (2 * self.slots + self.f.shape[0]) * B * N * 3 + 9 * B * N
         n += 2 * B * self.eng.S + 2 * self.gsv.shape[0] * self.gsv.shape[1]
+        n += 2 * self.gsb.shape[0] * self.gsb.shape[1]
         return int(n * item + 4 * B)
 
     def zero(self):
         """Every adjoint 0 (before a reverse sweep)."""
-        for fld in (self.ax, self.av, self.gf, self.gsp, self.gsv):
+        for fld in (self.ax, self.av, self.gf, self.gsp, self.gsv, self.gsb):
             fld.fill(0.0)
 
     # ---- the engine's state <-> slot 0 and checkpoints ---------------------------------------
@@ -161,6 +166,33 @@ class LatticeReverse:
                 self.gsv[b, uv[0]] = self.gsv[b, uv[0]] + gq
                 self.gsv[b, uv[1]] = self.gsv[b, uv[1]] + gq
 
+    @ti.func
+    def _cells(self, b, j, sn, cs):
+        """Adjoint of the volumetric forces of the step slot j -> j + 1 (gf complete)."""
+        g = ti.static(0.25 / self.eng.L_cell)
+        for u in range(self.eng.n_bulk[b]):
+            nodes = self.eng.bulk_node[b, u]
+            q = self.eng.bulk_p[b, u]
+            f0, f1, f2, d0, d1, d2 = slot_cell_gradient(self.x, self.v, j, b, nodes, g)
+            h0 = ti.Vector([0.0, 0.0, 0.0])    # columns of sum_c gf_c (x) grad N_c
+            h1 = ti.Vector([0.0, 0.0, 0.0])
+            h2 = ti.Vector([0.0, 0.0, 0.0])
+            for c in ti.static(range(8)):
+                gfc = self.gf[b, nodes[c]]
+                h0 += SIGNS[c][0] * gfc
+                h1 += SIGNS[c][1] * gfc
+                h2 += SIGNS[c][2] * gfc
+            s1 = 1.0 + q[2] * sn + q[3] * cs
+            g0, g1, g2, e0, e1, e2, gjr = cell_pressure_adjoint(
+                f0, f1, f2, d0, d1, d2, q[0], q[1], s1 * s1 * s1, h0 * g, h1 * g, h2 * g)
+            for c in ti.static(range(8)):
+                n = nodes[c]
+                self.ax[b, n] = self.ax[b, n] + g * (SIGNS[c][0] * g0 + SIGNS[c][1] * g1 +
+                                                     SIGNS[c][2] * g2)
+                self.av[b, n] = self.av[b, n] + g * (SIGNS[c][0] * e0 + SIGNS[c][1] * e1 +
+                                                     SIGNS[c][2] * e2)
+            self.gsb[b, u] = self.gsb[b, u] + 3.0 * s1 * s1 * gjr * ti.Vector([sn, cs])
+
     @ti.kernel
     def sweep(self, n0: ti.i32, lo: ti.i32, hi: ti.i32, dt: float, settle: float,
               omega: float, g: float, floor_z: float,
@@ -182,3 +214,5 @@ class LatticeReverse:
                     self._nodes_and_springs(b, j, sn, cs, dt, g, floor_z)
                     if ti.static(self.collide):
                         self._contacts(b, j, sn, cs)
+                    if ti.static(self.bulk):
+                        self._cells(b, j, sn, cs)
