@@ -316,7 +316,8 @@ def main(argv=None):
                     help="the lattices' refinements, comma-separated (default: the preset's)")
     ap.add_argument("--cache-dir", help="keep and reuse every result as files here")
     ap.add_argument("--cached-only", action="store_true",
-                    help="with --cache-dir: report what is cached, compute nothing")
+                    help="with --cache-dir: report what is cached, compute nothing (runs "
+                         "with nothing cached are listed under not_cached)")
     ap.add_argument("--fem-from", metavar="JSON",
                     help="take the FE values from an earlier --json output (e.g. "
                          "results/validation/fem.json) instead of solving them again")
@@ -394,7 +395,11 @@ def main(argv=None):
                                            args.cached_only, args.joins,
                                            args.until or None)
                 for (e, p), key in zip(runs, proj):
-                    out["cases"] += cases_of(k, out["fem"][k], proj[key][k], p, e)
+                    rows = cases_of(k, out["fem"][k], proj[key][k], p, e)
+                    if args.cached_only and not any(r["project"] is not None for r in rows):
+                        out.setdefault("not_cached", []).append(f"{key} {k}")
+                        continue
+                    out["cases"] += rows
         out["wall_s"] = time.perf_counter() - t0
         out["load_average_end"] = os.getloadavg()
     except SoftbotError as e:

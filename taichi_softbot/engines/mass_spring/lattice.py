@@ -201,7 +201,7 @@ def build_lattice(materials: np.ndarray, fixed: np.ndarray, phases: np.ndarray,
     # per-voxel material values: E (Pa), Poisson ratio, density, signed drive strain. The
     # springs alone give nu = 1/4 (see spring_constants); with the volumetric term they carry
     # the shear modulus and each cell the rest of the material's lambda
-    volumetric = bool(getattr(preset, "volumetric_stiffness", False))
+    volumetric = bool(preset.volumetric_stiffness)
     E_v = props.youngs_modulus[filled]
     nu_v = props.poisson_ratio[filled]
     if volumetric and len(nu_v) and not (np.all(nu_v >= 0.25) and np.all(nu_v < 0.5)):
@@ -336,7 +336,7 @@ def stable_dt(preset, youngs_moduli, densities, body_diagonals: bool = False,
     nus = np.broadcast_to(preset.poisson_ratio if poisson_ratios is None else
                           np.asarray(poisson_ratios, dtype=np.float64).ravel(), Es.shape)
     L = cell_size(preset)
-    ratio = bulk_modulus_ratio(nus, bool(getattr(preset, "volumetric_stiffness", False)))
+    ratio = bulk_modulus_ratio(nus, bool(preset.volumetric_stiffness))
     k_max = max_spring_stiffness(float(Es.max()), L, body_diagonals) * float(ratio.max())
     m_min = float(rhos.min()) * L ** 3 / 8
     dt = preset.dt_fraction / (2 * math.pi * math.sqrt(k_max / m_min))
