@@ -8,6 +8,7 @@ voxel_size: 0.01           # m (actuator 20 x 8 x 8 cm)
 density: 1000.0            # kg/m^3, soft tissue / hydrogel
 youngs_modulus: 5.0e6      # Pa, the authors' material
 poisson_ratio: 0.35        # material value; the central-force lattice itself has 0.25
+volumetric_stiffness: false # true: the lattice gets this nu (2x the cost; docs/physics.md)
 static_friction: 1.0
 dynamic_friction: 0.5
 actuation_amplitude: 0.144714

@@ -4,7 +4,7 @@ kernel.grad). The physics is volumetric.py's."""
 import taichi as ti
 
 from ..base import OK
-from .volumetric import cell_pressure, corner_push, rest_volume, slot_cell_gradient
+from .volumetric import cell_gradient, cell_pressure, corner_push, rest_volume
 
 
 @ti.kernel
@@ -19,7 +19,7 @@ def cell_pass(ad: ti.template(), a: ti.i32, t: ti.i32):
             nodes = ad.eng.bulk_node[b, u]
             kc = ad.eng.bulk_p[b, u]
             q = ad.bulk_q[b, u]
-            f0, f1, f2, d0, d1, d2 = slot_cell_gradient(ad.x, ad.v, a, b, nodes, g)
+            f0, f1, f2, d0, d1, d2 = cell_gradient(ad, a, b, nodes, g)
             p, c0, c1, c2 = cell_pressure(f0, f1, f2, d0, d1, d2, kc[0], kc[1],
                                           rest_volume(q[0], q[1], dr[0], dr[1]))
             for c in ti.static(range(8)):

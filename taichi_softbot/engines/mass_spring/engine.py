@@ -19,7 +19,7 @@ from .. import ENGINES
 from ..base import (NONFINITE, OK, RUNAWAY, BatchInput, SteppedEngine, drive_phase,
                    pair_loop_spread)
 from .joins import check_joins, extra_node_capacity, extra_spring_capacity
-from .volumetric import SIGNS, cell_pressure, corner_push, rest_volume
+from .volumetric import cell_gradient, cell_pressure, corner_push, rest_volume
 from .lattice import (BODY_DIRS, EDGE_DIRS, FACE_DIRS, build_lattice, cell_size,
                       contact_candidates, stable_dt)
 
@@ -390,22 +390,9 @@ class MassSpringEngine(SteppedEngine):
                     self.f[b, n2[a]] = self.f[b, n2[a]] + fv
 
     @ti.func
-    def _cell_gradient(self, b, nodes):
-        """The columns of a cell's deformation gradient F and of its rate, from its 8 corner
-        nodes now (volumetric.py)."""
-        z = ti.Vector([0.0, 0.0, 0.0])
-        f0, f1, f2, d0, d1, d2 = z, z, z, z, z, z
-        for c in ti.static(range(8)):
-            xc = self.x[b, nodes[c]]
-            vc = self.v[b, nodes[c]]
-            f0 += SIGNS[c][0] * xc
-            f1 += SIGNS[c][1] * xc
-            f2 += SIGNS[c][2] * xc
-            d0 += SIGNS[c][0] * vc
-            d1 += SIGNS[c][1] * vc
-            d2 += SIGNS[c][2] * vc
-        g = ti.static(0.25 / self.L_cell)
-        return f0 * g, f1 * g, f2 * g, d0 * g, d1 * g, d2 * g
+    def state(self, a, b, i):
+        """(x, v) of node i of pair b now (a: unused; the split step's fields have slots)."""
+        return self.x[b, i], self.v[b, i]
 
     @ti.func
     def _bulk_forces(self, b, sn, cs):
@@ -415,7 +402,7 @@ class MassSpringEngine(SteppedEngine):
         for u in range(self.n_bulk[b]):
             nodes = self.bulk_node[b, u]
             q = self.bulk_p[b, u]
-            f0, f1, f2, d0, d1, d2 = self._cell_gradient(b, nodes)
+            f0, f1, f2, d0, d1, d2 = cell_gradient(self, 0, b, nodes, g)
             p, c0, c1, c2 = cell_pressure(f0, f1, f2, d0, d1, d2, q[0], q[1],
                                           rest_volume(q[2], q[3], sn, cs))
             pg = p * g
@@ -615,7 +602,8 @@ class MassSpringEngine(SteppedEngine):
             if ti.static(self._bulk):
                 for u in range(self.n_bulk[b]):
                     q = self.bulk_p[b, u]
-                    f0, f1, f2, _, _, _ = self._cell_gradient(b, self.bulk_node[b, u])
+                    f0, f1, f2, _, _, _ = cell_gradient(self, 0, b, self.bulk_node[b, u],
+                                                        ti.static(0.25 / self.L_cell))
                     dj = f0.dot(f1.cross(f2)) - rest_volume(q[2], q[3], sn, cs)
                     ee += 0.5 * q[0] * dj * dj
             self.energies[b] = ti.Vector([ek, ee, eg])

@@ -122,6 +122,11 @@ class LatticeAD:
             sn, cs = drive_phase(n0 + t, dt, settle, omega)
             self.tab[t] = ti.Vector([sn, cs])
 
+    @ti.func
+    def state(self, a, b, i):
+        """(x, v) of node i of pair b in slot a (the volumetric term's gather)."""
+        return self.x[a, b, i], self.v[a, b, i]
+
     # ---- the step, split at the force: slot a -> slot c, drive tab[t] ---------------------
     # (serial: one task on a CPU, where Taichi turns the atomic adds into plain ones, about
     # twice as fast as contended ones; the sums then run in the engine's order, bit for bit)

@@ -22,7 +22,7 @@ import taichi as ti
 from ..base import OK, drive_phase, pair_loop_spread
 from .engine import NP_INV_M, MassSpringEngine
 from .spring_pass import spring_force_adjoint
-from .volumetric import SIGNS, cell_pressure_adjoint, slot_cell_gradient
+from .volumetric import SIGNS, cell_gradient, cell_pressure_adjoint
 
 
 @ti.data_oriented
@@ -91,6 +91,11 @@ class LatticeReverse:
             self.eng.v[b, i] = ck.v[s, b, i]
 
     # ---- the sweep -------------------------------------------------------------------------
+    @ti.func
+    def state(self, j, b, i):
+        """(x, v) of node i of pair b in slot j (the volumetric term's gather)."""
+        return self.x[j, b, i], self.v[j, b, i]
+
     @ti.func
     def _inject(self, b, g):
         """Adjoint of a trace sample (the weighted mean of the nodes): ax += w_n g."""
@@ -173,7 +178,7 @@ class LatticeReverse:
         for u in range(self.eng.n_bulk[b]):
             nodes = self.eng.bulk_node[b, u]
             q = self.eng.bulk_p[b, u]
-            f0, f1, f2, d0, d1, d2 = slot_cell_gradient(self.x, self.v, j, b, nodes, g)
+            f0, f1, f2, d0, d1, d2 = cell_gradient(self, j, b, nodes, g)
             h0 = ti.Vector([0.0, 0.0, 0.0])    # columns of sum_c gf_c (x) grad N_c
             h1 = ti.Vector([0.0, 0.0, 0.0])
             h2 = ti.Vector([0.0, 0.0, 0.0])

@@ -65,14 +65,14 @@ def cell_pressure_adjoint(f0, f1, f2, d0, d1, d2, k, c, j_rest, h0, h1, h2):
 
 
 @ti.func
-def slot_cell_gradient(x: ti.template(), v: ti.template(), a, b, nodes, g):
-    """The columns of a cell's F and of its rate from slot a of time-slot fields x, v
-    [slot, pair, node] (the split step's and the reverse sweep's); g = 1 / (4 h)."""
+def cell_gradient(owner: ti.template(), a, b, nodes, g):
+    """The columns of a cell's F and of its rate from its 8 corner nodes, read through
+    `owner.state(a, b, node)` (-> x, v: the engine's state, or slot a of the split step's or
+    the reverse sweep's time-slot fields); g = 1 / (4 h)."""
     z = ti.Vector([0.0, 0.0, 0.0])
     f0, f1, f2, d0, d1, d2 = z, z, z, z, z, z
     for c in ti.static(range(8)):
-        xc = x[a, b, nodes[c]]
-        vc = v[a, b, nodes[c]]
+        xc, vc = owner.state(a, b, nodes[c])
         f0 += SIGNS[c][0] * xc
         f1 += SIGNS[c][1] * xc
         f2 += SIGNS[c][2] * xc
