@@ -2,7 +2,7 @@
 the adjoints beside the forward physics) against Taichi's generated adjoints: piece by piece
 on random inputs that reach every branch, and whole gradients (`MassSpringAdjoint` against
 `GeneratedMassSpringAdjoint`) to rounding, with drag, the floor and both self-collision
-modes, in one segment and checkpointed."""
+modes, in one segment and checkpointed; and the volumetric term's cell adjoint."""
 import numpy as np
 import pytest
 import taichi as ti
@@ -21,6 +21,16 @@ def _engine(**kw):
 
 def _rel(a, b):
     return np.abs(a - b).max() / np.abs(b).max()
+
+
+def _both(force, out, g, adjoint, hand):
+    """Taichi's reverse mode of the kernel `force` seeded with g on its output `out` (into
+    its inputs' .grad), then the hand-written `adjoint` kernel: its results `hand`."""
+    force()
+    out.grad.from_numpy(g)
+    force.grad()
+    adjoint()
+    return hand.to_numpy()
 
 
 def test_spring_force_adjoint_matches_taichi_autodiff():
@@ -59,11 +69,7 @@ def test_spring_force_adjoint_matches_taichi_autodiff():
     kc.from_numpy(np.stack([rng.uniform(1e3, 1e4, n), rng.uniform(0.1, 2.0, n)], 1))
     gv = rng.standard_normal((n, 3))
     g.from_numpy(gv)
-    force()
-    out.grad.from_numpy(gv)
-    force.grad()
-    adjoint()
-    h = hand.to_numpy()
+    h = _both(force, out, gv, adjoint, hand)
     for got, want in ((h[:, :3], d.grad.to_numpy()), (h[:, 3:6], u.grad.to_numpy()),
                       (h[:, 6], rest.grad.to_numpy())):
         assert _rel(got, want) < 1e-12
@@ -191,13 +197,9 @@ def test_contact_force_adjoint_matches_taichi_autodiff(mode):
     s1.from_numpy(sc[:, 1])
     gv = rng.standard_normal((n, 3))
     g.from_numpy(gv)
-    force()
-    out.grad.from_numpy(gv)
-    force.grad()
-    adjoint()
+    h = _both(force, out, gv, adjoint, hand)
     if mode == "contact":
         assert 20 <= clamped.to_numpy().sum() <= n - 20
-    h = hand.to_numpy()
     gd = c1.grad.to_numpy()
     np.testing.assert_allclose(c0.grad.to_numpy(), -gd, rtol=1e-12, atol=1e-12 * np.abs(gd).max())
     assert _rel(h[:, :3], gd) < 1e-12
@@ -208,6 +210,60 @@ def test_contact_force_adjoint_matches_taichi_autodiff(mode):
         assert np.all(gw == 0) and np.all(h[:, 3:6] == 0)
     np.testing.assert_allclose(s0.grad.to_numpy(), s1.grad.to_numpy(), rtol=1e-12)
     assert _rel(h[:, 6], s0.grad.to_numpy()) < 1e-12
+
+
+def test_cell_pressure_adjoint_matches_taichi_autodiff():
+    """cell_pressure_adjoint (d loss / d F's columns, their rates, the rest volume) equals
+    Taichi's reverse mode of a cell's 8 corner forces for 200 random deformed, moving cells."""
+    from taichi_softbot.engines.mass_spring.volumetric import (SIGNS, cell_pressure,
+                                                              cell_pressure_adjoint, corner_push)
+    _engine(volumetric_stiffness=True)
+    n = 200
+    rng = np.random.default_rng(2)
+    cols = ti.Vector.field(3, float, shape=(n, 6), needs_grad=True)   # f0 f1 f2 d0 d1 d2
+    jr = ti.field(float, shape=n, needs_grad=True)
+    kc = ti.Vector.field(2, float, shape=n)
+    g = ti.Vector.field(3, float, shape=(n, 8))
+    out = ti.Vector.field(3, float, shape=(n, 8), needs_grad=True)
+    hand = ti.Vector.field(19, float, shape=n)
+
+    @ti.kernel
+    def force():
+        for i in range(n):
+            p, c0, c1, c2 = cell_pressure(cols[i, 0], cols[i, 1], cols[i, 2], cols[i, 3],
+                                          cols[i, 4], cols[i, 5], kc[i][0], kc[i][1], jr[i])
+            for c in ti.static(range(8)):
+                out[i, c] = -corner_push(c, c0, c1, c2, p)
+
+    @ti.kernel
+    def adjoint():
+        for i in range(n):
+            h0 = ti.Vector([0.0, 0.0, 0.0])
+            h1 = ti.Vector([0.0, 0.0, 0.0])
+            h2 = ti.Vector([0.0, 0.0, 0.0])
+            for c in ti.static(range(8)):
+                h0 += SIGNS[c][0] * g[i, c]
+                h1 += SIGNS[c][1] * g[i, c]
+                h2 += SIGNS[c][2] * g[i, c]
+            a0, a1, a2, b0, b1, b2, gj = cell_pressure_adjoint(
+                cols[i, 0], cols[i, 1], cols[i, 2], cols[i, 3], cols[i, 4], cols[i, 5],
+                kc[i][0], kc[i][1], jr[i], h0, h1, h2)
+            hand[i] = ti.Vector([a0[0], a0[1], a0[2], a1[0], a1[1], a1[2], a2[0], a2[1], a2[2],
+                                 b0[0], b0[1], b0[2], b1[0], b1[1], b1[2], b2[0], b2[1], b2[2],
+                                 gj])
+
+    F = np.eye(3)[None] + rng.normal(0, 0.1, (n, 3, 3))
+    c = np.concatenate([F.transpose(0, 2, 1), rng.normal(0, 1.0, (n, 3, 3))], axis=1)
+    cols.from_numpy(c)
+    jr.from_numpy(rng.uniform(0.7, 1.4, n))
+    kc.from_numpy(np.stack([rng.uniform(1e2, 1e3, n), rng.uniform(0.1, 1.0, n)], 1))
+    gv = rng.standard_normal((n, 8, 3))
+    g.from_numpy(gv)
+    h = _both(force, out, gv, adjoint, hand)
+    want = cols.grad.to_numpy()
+    assert _rel(h[:, :9].reshape(n, 3, 3), want[:, :3]) < 1e-12
+    assert _rel(h[:, 9:18].reshape(n, 3, 3), want[:, 3:]) < 1e-12
+    assert _rel(h[:, 18], jr.grad.to_numpy()) < 1e-12
 
 
 def _hook():

@@ -1,7 +1,7 @@
 """The volumetric term of the mass_spring lattice (preset volumetric_stiffness,
 engines/mass_spring/volumetric.py): the lattice is then the isotropic material of (E, nu)
 under homogeneous strain, the term is blind to rotations and to the drive's own expansion, its
-hand-written adjoint is Taichi's, the time-step rule keeps its stability margin, and the
+hand-written adjoint is Taichi's (tests/test_mass_spring_adjoint.py), the time-step rule keeps its stability margin, and the
 gradients and the GPU layout carry it."""
 import numpy as np
 import pytest
@@ -51,19 +51,15 @@ def test_lattice_with_volumetric_term_is_the_isotropic_material(nu, n):
     assert len(clamped.bulk_cell) == len(lat.bulk_cell) - 9 * n ** 3
 
 
-def _pressure_kernels():
-    from taichi_softbot.engines.mass_spring.volumetric import (cell_pressure,
-                                                              cell_pressure_adjoint, corner_push)
-    from taichi_softbot import backend
-    backend.init("cpu", "f64")
-    return cell_pressure, cell_pressure_adjoint, corner_push
 
 
 def test_volumetric_term_ignores_rotations_and_the_drives_own_expansion():
     """P = 0 for F a rotation spinning rigidly (dF/dt = W F, W skew) and for F = (1 + s) I at
     the rest volume (1 + s)^3: a free body turning on a floor, or expanding freely under its
     drive, feels nothing of the term."""
-    cell_pressure, _, _ = _pressure_kernels()
+    from taichi_softbot import backend
+    from taichi_softbot.engines.mass_spring.volumetric import cell_pressure
+    backend.init("cpu", "f64")
     from scipy.spatial.transform import Rotation
     n = 100
     rng = np.random.default_rng(0)
@@ -100,64 +96,6 @@ def test_volumetric_term_ignores_rotations_and_the_drives_own_expansion():
     D.from_numpy(np.zeros((2, n, 3, 3)))
     run()
     np.testing.assert_allclose(out.to_numpy()[0], 1.01 ** 3 - 1, rtol=1e-12)
-
-
-def test_cell_pressure_adjoint_matches_taichi_autodiff():
-    """cell_pressure_adjoint (d loss / d F's columns, their rates, the rest volume) equals
-    Taichi's reverse mode of a cell's 8 corner forces for 200 random deformed, moving cells."""
-    cell_pressure, cell_pressure_adjoint, corner_push = _pressure_kernels()
-    from taichi_softbot.engines.mass_spring.volumetric import SIGNS
-    n = 200
-    rng = np.random.default_rng(2)
-    cols = ti.Vector.field(3, float, shape=(n, 6), needs_grad=True)   # f0 f1 f2 d0 d1 d2
-    jr = ti.field(float, shape=n, needs_grad=True)
-    kc = ti.Vector.field(2, float, shape=n)
-    g = ti.Vector.field(3, float, shape=(n, 8))
-    out = ti.Vector.field(3, float, shape=(n, 8), needs_grad=True)
-    hand = ti.Vector.field(19, float, shape=n)
-
-    @ti.kernel
-    def force():
-        for i in range(n):
-            p, c0, c1, c2 = cell_pressure(cols[i, 0], cols[i, 1], cols[i, 2], cols[i, 3],
-                                          cols[i, 4], cols[i, 5], kc[i][0], kc[i][1], jr[i])
-            for c in ti.static(range(8)):
-                out[i, c] = -corner_push(c, c0, c1, c2, p)
-
-    @ti.kernel
-    def adjoint():
-        for i in range(n):
-            h0 = ti.Vector([0.0, 0.0, 0.0])
-            h1 = ti.Vector([0.0, 0.0, 0.0])
-            h2 = ti.Vector([0.0, 0.0, 0.0])
-            for c in ti.static(range(8)):
-                h0 += SIGNS[c][0] * g[i, c]
-                h1 += SIGNS[c][1] * g[i, c]
-                h2 += SIGNS[c][2] * g[i, c]
-            a0, a1, a2, b0, b1, b2, gj = cell_pressure_adjoint(
-                cols[i, 0], cols[i, 1], cols[i, 2], cols[i, 3], cols[i, 4], cols[i, 5],
-                kc[i][0], kc[i][1], jr[i], h0, h1, h2)
-            hand[i] = ti.Vector([a0[0], a0[1], a0[2], a1[0], a1[1], a1[2], a2[0], a2[1], a2[2],
-                                 b0[0], b0[1], b0[2], b1[0], b1[1], b1[2], b2[0], b2[1], b2[2],
-                                 gj])
-
-    F = np.eye(3)[None] + rng.normal(0, 0.1, (n, 3, 3))
-    c = np.concatenate([F.transpose(0, 2, 1), rng.normal(0, 1.0, (n, 3, 3))], axis=1)
-    cols.from_numpy(c)
-    jr.from_numpy(rng.uniform(0.7, 1.4, n))
-    kc.from_numpy(np.stack([rng.uniform(1e2, 1e3, n), rng.uniform(0.1, 1.0, n)], 1))
-    gv = rng.standard_normal((n, 8, 3))
-    g.from_numpy(gv)
-    force()
-    out.grad.from_numpy(gv)
-    force.grad()
-    adjoint()
-    h = hand.to_numpy()
-    want = cols.grad.to_numpy()
-    rel = lambda a, b: np.abs(a - b).max() / np.abs(b).max()  # noqa: E731
-    assert rel(h[:, :9].reshape(n, 3, 3), want[:, :3]) < 1e-12
-    assert rel(h[:, 9:18].reshape(n, 3, 3), want[:, 3:]) < 1e-12
-    assert rel(h[:, 18], jr.grad.to_numpy()) < 1e-12
 
 
 def _critical_dt(morph, preset):
