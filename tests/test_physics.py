@@ -121,12 +121,15 @@ def test_y_symmetric_morphology_and_phases_stay_symmetric(rng):
     assert np.abs(c - mirror).max() < 1e-10 * disp + 1e-15
 
 
-def test_total_energy_never_increases_with_damping_and_no_drive():
-    p = load_preset("physical").replace(settle_time=0.0, duration=0.05)
+@pytest.mark.parametrize("volumetric", [False, True])
+def test_total_energy_never_increases_with_damping_and_no_drive(volumetric):
+    # (with the volumetric term its own Kelvin-Voigt dashpot must dissipate too)
+    p = load_preset("physical").replace(settle_time=0.0, duration=0.05,
+                                        volumetric_stiffness=volumetric)
     eng = _engine(p, 1)
     eng.reset(Simulator(p).prepare(beam(), np.zeros((1, 20, 8, 8))))
     tot = []
-    for _ in range(1500):
+    for _ in range(int(0.0095 / eng.dt)):          # 9.5 ms (1,500 steps without the term)
         eng.advance(1)
         tot.append(eng.energy()[0].sum())
     d = np.diff(tot)
@@ -134,12 +137,14 @@ def test_total_energy_never_increases_with_damping_and_no_drive():
     assert tot[-1] < tot[0] - 1e-4                      # and it really dissipates
 
 
-def test_energy_conserved_without_damping():
+@pytest.mark.parametrize("volumetric", [False, True])
+def test_energy_conserved_without_damping(volumetric):
     # checks the energy bookkeeping itself: without dashpots the symplectic integrator keeps the
-    # total within a small fraction of the energy exchanged (kinetic peak)
+    # total within a small fraction of the energy exchanged (kinetic peak); with the volumetric
+    # term this also checks that its forces are the gradient of its energy
     p = load_preset("physical").replace(settle_time=0.0, duration=0.05, bond_damping=0.0,
                                         global_damping=0.0, viscosity=0.0, fluid_density=0.0,
-                                        material_viscosity=0.0)
+                                        material_viscosity=0.0, volumetric_stiffness=volumetric)
     eng = _engine(p, 1)
     eng.reset(Simulator(p).prepare(beam(), np.zeros((1, 20, 8, 8))))
     en = []

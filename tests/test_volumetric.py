@@ -98,6 +98,65 @@ def test_volumetric_term_ignores_rotations_and_the_drives_own_expansion():
     np.testing.assert_allclose(out.to_numpy()[0], 1.01 ** 3 - 1, rtol=1e-12)
 
 
+def test_volumetric_force_is_minus_the_gradient_of_its_energy():
+    """The corner forces -P cof(F) grad N_c (dashpot off) equal -dW/dx_c of
+    W = k (det F - J_rest)^2 / 2, by Taichi's reverse mode of W, for 50 random cells deformed
+    by up to 30% (well beyond the linear range), through the engine's own corner gather."""
+    from taichi_softbot import backend
+    from taichi_softbot.engines.mass_spring.volumetric import (cell_gradient, cell_pressure,
+                                                              corner_push)
+    backend.init("cpu", "f64")
+    n, h, k = 50, 0.01, 7.0
+    g = 0.25 / h
+    rng = np.random.default_rng(4)
+
+    @ti.data_oriented
+    class Cells:
+        def __init__(self):
+            self.x = ti.Vector.field(3, float, shape=(1, n, 8), needs_grad=True)
+            self.v = ti.Vector.field(3, float, shape=(1, n, 8))
+            self.w = ti.field(float, shape=(), needs_grad=True)
+            self.f = ti.Vector.field(3, float, shape=(n, 8))
+            self.jr = ti.field(float, shape=n)
+
+        @ti.func
+        def state(self, a, b, i):
+            return self.x[a, b, i], self.v[a, b, i]
+
+        @ti.kernel
+        def energy(self):
+            for b in range(n):
+                nodes = ti.Vector([0, 1, 2, 3, 4, 5, 6, 7])
+                f0, f1, f2, _, _, _ = cell_gradient(self, 0, b, nodes, g)
+                dj = f0.dot(f1.cross(f2)) - self.jr[b]
+                self.w[None] += 0.5 * k * dj * dj
+
+        @ti.kernel
+        def forces(self):
+            for b in range(n):
+                nodes = ti.Vector([0, 1, 2, 3, 4, 5, 6, 7])
+                f0, f1, f2, d0, d1, d2 = cell_gradient(self, 0, b, nodes, g)
+                p, c0, c1, c2 = cell_pressure(f0, f1, f2, d0, d1, d2, k, 0.0, self.jr[b])
+                for c in ti.static(range(8)):
+                    self.f[b, c] = -corner_push(c, c0, c1, c2, p * g)
+
+    cells = Cells()
+    from taichi_softbot.engines.mass_spring.lattice import CORNERS
+    F = np.eye(3)[None] + rng.uniform(-0.3, 0.3, (n, 3, 3))
+    x = h * np.einsum("bij,cj->bci", F, CORNERS) + rng.normal(0, 1.0, (n, 1, 3))
+    cells.x.from_numpy(x[None])
+    cells.v.from_numpy(rng.normal(0, 1.0, (1, n, 8, 3)))      # ignored: no dashpot
+    cells.jr.from_numpy(rng.uniform(0.8, 1.2, n))
+    cells.w[None] = 0.0
+    with ti.ad.Tape(loss=cells.w):
+        cells.energy()
+    cells.forces()
+    grad = cells.x.grad.to_numpy()[0]
+    f = cells.f.to_numpy()
+    assert np.abs(f).max() > 1.0
+    np.testing.assert_allclose(f, -grad, rtol=0, atol=1e-10 * np.abs(f).max())
+
+
 def _critical_dt(morph, preset):
     """The largest dt at which the engine's step (symplectic Euler, springs, cells and
     dashpots linearised at rest) is stable: spectral radius of its amplification <= 1."""
