@@ -400,19 +400,22 @@ def test_refined_run_sags_like_the_coarse_one():
 
 
 @pytest.mark.slow
-def test_material_damping_ratio_does_not_depend_on_voxel_size_or_refinement():
+@pytest.mark.parametrize("volumetric", [False, True])
+def test_material_damping_ratio_does_not_depend_on_voxel_size_or_refinement(volumetric):
     # free vibration after release under gravity (log decrement): a 10 x 4 x 4 cm cantilever
     # of 1 cm voxels at n = 1 and n = 2, and of 0.5 cm voxels (20x8x8, the two x-layers of the
     # 1 cm clamp clamped): Kelvin-Voigt dashpots per unit volume and drag per unit area give
-    # the same first-mode damping ratio (KV: zeta = pi f tau, plus the water's form drag)
+    # the same first-mode damping ratio (KV: zeta = pi f tau, plus the water's form drag),
+    # with the volumetric term too (its own Kelvin-Voigt dashpot)
     from taichi_softbot.engines.mass_spring.free_vibration import first_mode
     coarse = Morphology.block(shape=(10, 4, 4), material=1)
     fr = np.zeros((20, 8, 8), bool)
     fr[:2] = True
     fine = Morphology(np.ones((20, 8, 8), np.uint8), fixed_region=fr, name="fine")
-    f1, z1, _ = first_mode(PHYS, coarse, duration=0.09)
-    f2, z2, _ = first_mode(PHYS.replace(nodes_per_edge=2), coarse, duration=0.09)
-    fh, zh, _ = first_mode(PHYS.replace(voxel_size=0.005), fine, duration=0.09)
+    phys = PHYS.replace(volumetric_stiffness=volumetric)
+    f1, z1, _ = first_mode(phys, coarse, duration=0.09)
+    f2, z2, _ = first_mode(phys.replace(nodes_per_edge=2), coarse, duration=0.09)
+    fh, zh, _ = first_mode(phys.replace(voxel_size=0.005), fine, duration=0.09)
     tau = PHYS.material_viscosity / PHYS.youngs_modulus
     assert z1 == pytest.approx(math.pi * f1 * tau, rel=0.10)    # the material's own ratio
     assert z2 == pytest.approx(z1, rel=0.05)
