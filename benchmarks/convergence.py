@@ -73,10 +73,26 @@ def run_config(spec: str, seed=0, n_fields=5, pairs=None, duration=None,
     wall = time.perf_counter() - t0
     return {"config": spec, "preset": name, "engine": p.engine,
             "nodes_per_edge": int(n) if p.engine == "mass_spring" else None,
-            "volumetric_stiffness": bool(p.volumetric_stiffness), "dt_factor": float(f), "dt": res.dt, "steps": res.steps, "metric": p.metric,
+            "volumetric_stiffness": bool(p.volumetric_stiffness), "dt_factor": float(f),
+            "dt": res.dt, "steps": res.steps, "metric": p.metric,
             "duration": p.duration, "shortened": duration is not None, "body": body,
             "pairs": names, "fitness": [float(v) for v in res.fitness(p.metric)],
             "failed": int((~res.ok).sum()), "wall_s": wall, "arch": arch, "load": list(os.getloadavg())}
+
+
+def _study(seed, n_fields, pairs, body, poisson_ratio=None, volumetric=False):
+    """The physical preset of the linearised and FE studies (with the material's nu
+    `poisson_ratio`, the lattice's volumetric term where asked) and their pairs (the first
+    `pairs` of them): (preset, morphologies, phases, names)."""
+    from taichi_softbot import load_preset
+    base = load_preset("physical")
+    base = base.replace(volumetric_stiffness=volumetric or base.volumetric_stiffness)
+    if poisson_ratio is not None:
+        base = base.replace(poisson_ratio=float(poisson_ratio))
+    morphs, phases, names = _pairs(seed, n_fields, body)
+    if pairs:
+        morphs, phases, names = morphs[:pairs], phases[:pairs], names[:pairs]
+    return base, morphs, phases, names
 
 
 def run_linear(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors",
@@ -86,15 +102,9 @@ def run_linear(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors",
     linear z_amplitude) and the static gravity sag, per pair, with the wall time; volumetric:
     with the lattice's volumetric term (of the material's nu, or poisson_ratio)."""
     import math
-    from taichi_softbot import load_preset
     from taichi_softbot.validation.lattice_linear import linear_lattice
-    base = load_preset("physical")
-    base = base.replace(volumetric_stiffness=volumetric or base.volumetric_stiffness)
-    if poisson_ratio is not None:
-        base = base.replace(poisson_ratio=float(poisson_ratio))
-    morphs, phases, names = _pairs(seed, n_fields, body)
-    if pairs:
-        morphs, phases, names = morphs[:pairs], phases[:pairs], names[:pairs]
+    base, morphs, phases, names = _study(seed, n_fields, pairs, body, poisson_ratio,
+                                         volumetric)
     rows = []
     for n in ns:
         p = base.replace(nodes_per_edge=int(n))
@@ -117,14 +127,8 @@ def run_fem(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors",
     """The FE reference of the same pairs' z_amplitude (validation/cases.py fem_z_amplitudes:
     the linear elastic body's steady undamped response to its drive) at n elements per voxel
     edge; the fields of one SAM share its model. poisson_ratio overrides the preset's nu."""
-    from taichi_softbot import load_preset
     from taichi_softbot.validation.cases import fem_z_amplitudes
-    base = load_preset("physical")
-    if poisson_ratio is not None:
-        base = base.replace(poisson_ratio=float(poisson_ratio))
-    morphs, phases, names = _pairs(seed, n_fields, body)
-    if pairs:
-        morphs, phases, names = morphs[:pairs], phases[:pairs], names[:pairs]
+    base, morphs, phases, names = _study(seed, n_fields, pairs, body, poisson_ratio)
     rows = []
     for n in ns:
         for sam in dict.fromkeys(m.name for m in morphs):
@@ -148,6 +152,25 @@ def _refinements(text: str, flag: str) -> list:
     if not ns or min(ns) < 1:
         sys.exit(f"error: {flag} takes comma-separated integers >= 1, not {text!r}")
     return ns
+
+
+def _check_config(spec: str) -> None:
+    """A configuration PRESET:N:DT_FACTOR with a known preset, N >= 1 and DT_FACTOR > 0, or a
+    one-line exit (before anything runs)."""
+    from taichi_softbot import load_preset
+    from taichi_softbot.errors import SoftbotError
+    parts = spec.split(":")
+    try:
+        ok = len(parts) == 3 and int(parts[1]) >= 1 and float(parts[2]) > 0
+    except ValueError:
+        ok = False
+    if not ok:
+        sys.exit(f"error: configuration {spec!r} is not PRESET:N:DT_FACTOR (N >= 1, "
+                 f"DT_FACTOR > 0)")
+    try:
+        load_preset(parts[0])
+    except SoftbotError as e:
+        sys.exit(f"error: configuration {spec!r}: {e}")
 
 
 def _rel(a, b):
@@ -230,6 +253,8 @@ def main(argv=None) -> dict:
         with open(a.report) as fh:
             rows = [json.loads(line) for line in fh if line.strip()]
     else:
+        for spec in a.configs:
+            _check_config(spec)
         for spec in a.configs:
             row = run_config(spec, a.seed, a.fields, a.pairs, a.duration, a.body, a.arch,
                              a.volumetric)

@@ -78,15 +78,25 @@ class Cache:
 
 
 @functools.lru_cache(maxsize=None)
+def file_preset(name: str):
+    """The preset file `name` as written (read once per process): cache names record only
+    where a run departs from it."""
+    return load_preset(name)
+
+
 def file_poisson_ratio(name: str) -> float:
-    """The Poisson ratio of the preset file `name` (read once per process)."""
-    return float(load_preset(name).poisson_ratio)
+    return float(file_preset(name).poisson_ratio)
 
 
-@functools.lru_cache(maxsize=None)
-def file_volumetric(name: str) -> bool:
-    """Whether the preset file `name` turns the lattice's volumetric term on."""
-    return bool(load_preset(name).volumetric_stiffness)
+def positive_ints(text: str, flag: str) -> list:
+    """Comma-separated integers >= 1 of a command-line flag, or a one-line SoftbotError."""
+    try:
+        ns = [int(v) for v in text.split(",")]
+    except ValueError:
+        ns = []
+    if not ns or min(ns) < 1:
+        raise SoftbotError(f"{flag} takes comma-separated integers >= 1, not {text!r}")
+    return ns
 
 
 def component(result, q):
@@ -161,15 +171,17 @@ def fem_series(name, morph, preset, refinements, element, cache, cached_only=Fal
 
 
 def project_tag(preset, engine):
-    """Cache name of an engine's values: the preset's, and the lattice's joins where they are
-    not the default face joins."""
+    """Cache name of an engine's values: the preset's, and where a run departs from the preset
+    file: the lattice's joins, refinement and volumetric term, and the Poisson ratio of the
+    engines that read it (MPM, the lattice with the term)."""
     tag = f"{preset.name}_{engine}"
     if engine in LATTICES and preset.joins == "all":
         tag += "_joins-all"
     if engine in LATTICES and int(preset.nodes_per_edge) != 1:
         tag += f"_n{int(preset.nodes_per_edge)}"
     uses_nu = engine == "mpm" or preset.volumetric_stiffness
-    if engine in LATTICES and preset.volumetric_stiffness != file_volumetric(preset.name):
+    if engine in LATTICES and \
+            preset.volumetric_stiffness != file_preset(preset.name).volumetric_stiffness:
         tag += "_vol" if preset.volumetric_stiffness else "_novol"
     nu = float(preset.poisson_ratio)
     if uses_nu and nu != file_poisson_ratio(preset.name):
@@ -177,10 +189,11 @@ def project_tag(preset, engine):
     return tag
 
 
-def linear_values(morphs, preset, cache, cached_only=False, engine="lattice_linear"):
+def linear_values(morphs, preset, cache, cached_only=False):
     """The linearised lattice's values per morphology (one solve set per morphology)."""
     from taichi_softbot.validation.lattice_linear import linear_quantities
 
+    engine = "lattice_linear"
     vals, cost = {}, {}
     tag = project_tag(preset, engine)
     for k, m in morphs.items():
@@ -200,7 +213,7 @@ def project_values(morphs, preset, engine, cache, cached_only=False):
     vals = {k: {} for k in morphs}
     cost = {}
     if engine == "lattice_linear":
-        return linear_values(morphs, preset, cache, cached_only, engine)
+        return linear_values(morphs, preset, cache, cached_only)
     tag = project_tag(preset, engine)
     for q in QUANTITIES:
         todo = {}
@@ -339,7 +352,7 @@ def main(argv=None):
         bad = [e for e in engines if e not in ENGINES]
         if bad:
             raise SoftbotError(f"unknown engine(s) {', '.join(bad)}; known: {', '.join(ENGINES)}")
-        refinements = [int(v) for v in args.refinements.split(",")]
+        refinements = positive_ints(args.refinements, "--refinements")
         preset = load_preset(args.preset)
         if args.lattice_joins:
             preset = preset.replace(joins=args.lattice_joins)
@@ -350,13 +363,7 @@ def main(argv=None):
             preset = preset.replace(poisson_ratio=args.poisson_ratio)
         ns = [int(preset.nodes_per_edge)]
         if args.nodes_per_edge is not None:
-            try:
-                ns = [int(v) for v in args.nodes_per_edge.split(",")]
-            except ValueError:
-                ns = [0]
-            if not ns or min(ns) < 1:
-                raise SoftbotError(f"--nodes-per-edge takes comma-separated integers >= 1, "
-                                   f"not {args.nodes_per_edge!r}")
+            ns = positive_ints(args.nodes_per_edge, "--nodes-per-edge")
         vols = [bool(preset.volumetric_stiffness)]
         if args.volumetric is not None:
             words = [v.strip() for v in args.volumetric.split(",")]

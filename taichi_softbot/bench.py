@@ -34,15 +34,13 @@ def _stepping(preset, morphs, phases, steps: int, repeats: int = 1, arch: str = 
     that is not stepped by hand (the GPU layout) is timed over whole runs instead."""
     from .simulator import Simulator
 
-    sim = Simulator(preset, arch=arch)
-    batch = sim.prepare(morphs, phases)
+    distinct = list({id(m): m for m in morphs}.values())      # the step of the whole batch
+    dt = Simulator(preset, arch=arch).time_step(distinct)
+    sim = Simulator(stepped(preset, dt, steps), arch=arch)
     eng = sim.engine_for(len(morphs), morphs[0].shape)
     if not hasattr(eng, "advance"):
-        dt = sim.time_step(morphs[:1])
-        wall, _ = _timed(Simulator(stepped(preset, dt, steps), arch=arch), morphs, phases,
-                         repeats)
-        return wall, dt
-    dt = eng.reset(batch)
+        return _timed(sim, morphs, phases, repeats)[0], dt
+    eng.reset(sim.prepare(morphs, phases))
     eng.advance(2)
     walls = []
     for _ in range(repeats):
@@ -84,26 +82,22 @@ def run_bench(arch: str = "cpu", quick: bool = False, repeats: int = 3,
     # the settle phase is dropped: the measured steps all run with the drive on
     phys = stepped(physical, dt, steps_wanted)
     sim = Simulator(phys, arch=arch)
-    vps, walls = {}, {}
+    vps, walls, stepping = {}, {}, {}
     for b in batch_sizes:
         morphs = [authors[i % len(authors)] for i in range(b)]
         phases = rng.uniform(0, 1, (b,) + authors[0].shape)
+        voxel_steps = sum(m.n_voxels for m in morphs) * steps_wanted
+        # whole runs (Simulator.run: the lattices' set-up in numpy, then the steps)
         wall, res = _timed(sim, morphs, phases, repeats)
-        voxel_steps = sum(m.n_voxels for m in morphs) * res.steps
         vps[str(b)] = voxel_steps / wall
         walls[str(b)] = wall
+        # the stepping alone (what a longer run tends to; set-up excluded)
+        stepping[str(b)] = voxel_steps / _stepping(physical, morphs, phases, steps_wanted,
+                                                   repeats, arch)[0]
     out["physical"] = {"dt": dt, "steps": res.steps, "engine": phys.engine,
                        "precision": phys.precision}
-    # whole runs (Simulator.run: the lattices' set-up in numpy, then the steps)
     out["voxel_steps_per_s"] = vps
     out["physical_wall_s"] = walls
-    # the stepping alone (what a longer run tends to; set-up excluded)
-    stepping = {}
-    for b in batch_sizes:
-        morphs = [authors[i % len(authors)] for i in range(b)]
-        phases = rng.uniform(0, 1, (b,) + authors[0].shape)
-        wall, _ = _stepping(physical, morphs, phases, steps_wanted, repeats, arch)
-        stepping[str(b)] = sum(m.n_voxels for m in morphs) * steps_wanted / wall
     out["stepping_voxel_steps_per_s"] = stepping
 
     out["refinement"] = refinement_cost(arch, steps=50 if quick else 200)
@@ -182,7 +176,8 @@ def format_bench(res: dict) -> str:
     lines.append(f"physical preset ({ph['engine']}, {ph['precision']}, dt {ph['dt']:.3g} s, "
                  f"{ph['steps']} steps):")
     for b, v in res["voxel_steps_per_s"].items():
-        lines.append(f"  batch {b:>4}: {v:.3g} voxel-steps/s whole runs ({res['physical_wall_s'][b]:.3f} s), "
+        lines.append(f"  batch {b:>4}: {v:.3g} voxel-steps/s whole runs "
+                     f"({res['physical_wall_s'][b]:.3f} s), "
                      f"{res['stepping_voxel_steps_per_s'][b]:.3g} stepping alone")
     rf = res.get("refinement")
     if rf:

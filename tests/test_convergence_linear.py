@@ -96,8 +96,10 @@ def test_refined_lattice_bends_like_a_continuum_of_its_poisson_ratio():
 
 
 def test_convergence_benchmark_refuses_bad_refinements_in_one_line():
-    """benchmarks/convergence.py: a malformed --fem / --linear list, both at once, or an
-    out-of-range --poisson-ratio end in one 'error:' line before anything is solved."""
+    """benchmarks/convergence.py: a malformed --fem / --linear list, both at once, an
+    out-of-range --poisson-ratio, --volumetric with --fem, a --linear --volumetric below
+    nu 1/4, or a malformed or unknown configuration end in one 'error:' line before anything
+    is solved."""
     import sys
     from pathlib import Path
 
@@ -105,7 +107,11 @@ def test_convergence_benchmark_refuses_bad_refinements_in_one_line():
     from convergence import main
 
     for argv in (["--fem", "1,x"], ["--linear", "0"], ["--fem", "1", "--linear", "1"],
-                 ["--fem", "1", "--poisson-ratio", "0.6"], ["--poisson-ratio", "0.3"]):
+                 ["--fem", "1", "--poisson-ratio", "0.6"], ["--poisson-ratio", "0.3"],
+                 ["--fem", "1", "--volumetric"],
+                 ["--linear", "1", "--volumetric", "--poisson-ratio", "0.2"],
+                 ["--configs", "physical:x"], ["--configs", "physical:1:0"],
+                 ["--configs", "nope:1:1"]):
         with pytest.raises(SystemExit) as e:
             main(argv)
         msg = str(e.value.code)

@@ -167,12 +167,13 @@ def test_benchmark_rejects_unknown_case(capsys):
     assert main(["--engines", "lattice_linear", "--nodes-per-edge", "1,x", "--cases",
                  "block"]) == 2
     assert main(["--engines", "none", "--poisson-ratio", "0.5", "--cases", "block"]) == 2
+    assert main(["--engines", "none", "--refinements", "1,x", "--cases", "block"]) == 2
     assert main(["--engines", "lattice_linear", "--volumetric", "maybe", "--cases",
                  "block"]) == 2
     assert main(["--engines", "lattice_linear", "--volumetric", "on", "--poisson-ratio", "0.2",
                  "--cases", "block"]) == 2      # the volumetric term needs nu >= 1/4
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 7 and all(line.startswith("error: ") for line in err)
+    assert len(err) == 8 and all(line.startswith("error: ") for line in err)
 
 
 def test_benchmark_takes_fe_values_from_an_earlier_output(tmp_path, capsys):

@@ -1,8 +1,9 @@
 """The volumetric term of the mass_spring lattice (preset volumetric_stiffness,
 engines/mass_spring/volumetric.py): the lattice is then the isotropic material of (E, nu)
 under homogeneous strain, the term is blind to rotations and to the drive's own expansion, its
-hand-written adjoint is Taichi's (tests/test_mass_spring_adjoint.py), the time-step rule keeps its stability margin, and the
-gradients and the GPU layout carry it."""
+forces are minus the gradient of its energy, the time-step rule keeps its stability margin,
+and the gradients and the GPU layout carry it (its cell adjoint against Taichi's:
+tests/test_mass_spring_adjoint.py)."""
 import numpy as np
 import pytest
 import taichi as ti

@@ -13,8 +13,8 @@ volumetric term's `cell_pressure`) or its derivative written beside it
   order, each spring's adjoint computed once in registers and scattered without atomics.
 * `GeneratedMassSpringAdjoint`: the same gradient from Taichi's generated adjoints
   (kernel.grad) of the split step (lattice_step.py: `contact_pass`, `cell_pass`,
-  `spring_pass`, `node_pass`), step by step on slots with adjoints; the reference the hand-written sweep is
-  tested against (tests/test_mass_spring_adjoint.py).
+  `spring_pass`, `node_pass`), step by step on slots with adjoints; the reference the
+  hand-written sweep is tested against (tests/test_mass_spring_adjoint.py).
 * `MassSpringJVP`: forward mode (ti.ad.FwdMode) through the split step.
 
 Memory: segment checkpointing by the shared driver (engines/adjoint.py). A run whose slots
@@ -430,8 +430,8 @@ class GeneratedMassSpringAdjoint(_Segments):
 
 class MassSpringJVP(_Runner):
     """Fitness and its directional derivative along a phase direction, by Taichi's forward
-    mode (ti.ad.FwdMode) through the split step (contacts, volumetric term, springs, nodes): one pass, two
-    state slots (memory independent of the run's length)."""
+    mode (ti.ad.FwdMode) through the split step (contacts, volumetric term, springs, nodes):
+    one pass, two state slots (memory independent of the run's length)."""
 
     def __init__(self, preset, batch_size: int, canvas, steps: int):
         self.preset = preset
