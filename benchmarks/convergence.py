@@ -144,14 +144,14 @@ def run_fem(ns=(1, 2, 3), seed=0, n_fields=5, pairs=None, body="authors",
 
 
 def _refinements(text: str, flag: str) -> list:
-    """Comma-separated refinements >= 1 of --linear / --fem, or a one-line exit."""
+    """Comma-separated refinements >= 1 of --linear / --fem (validate_fem.py's parser), or a
+    one-line exit."""
+    from taichi_softbot.errors import SoftbotError
+    from validate_fem import positive_ints
     try:
-        ns = [int(v) for v in text.split(",")]
-    except ValueError:
-        ns = []
-    if not ns or min(ns) < 1:
-        sys.exit(f"error: {flag} takes comma-separated integers >= 1, not {text!r}")
-    return ns
+        return positive_ints(text, flag)
+    except SoftbotError as e:
+        sys.exit(f"error: {e}")
 
 
 def _check_config(spec: str) -> None:
